@@ -15,6 +15,7 @@ import numpy as np
 from jax import Array
 
 from .._pytree import pytree
+from .._unrolled import sum_last
 from ..validation import ParameterError, check_range
 
 
@@ -65,7 +66,7 @@ class RBFParams:
 def features(p: RBFParams, chi: Array) -> Array:
     """``phi(chi) = [1, exp(-||chi/scale - mu_i||^2 / sigma_i^2)]``, shape ``(n + 1,)`` (eqs. 16-17)."""
     z = chi / p.scale
-    d2 = jnp.sum(jnp.square(z - p.centres), axis=-1)
+    d2 = sum_last(jnp.square(z[..., None, :] - p.centres))
     phi = jnp.exp(-d2 / jnp.square(p.widths))
     return jnp.concatenate([jnp.ones_like(phi[:1]), phi])
 
