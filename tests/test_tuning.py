@@ -194,6 +194,44 @@ def test_nan_loss_is_skipped_and_counted(tuner, tmp_path):
     assert math.isfinite(back.best_loss)
 
 
+# -- randomised smoothing ----------------------------------------------------------------
+def test_smoothing_offsets_shift_each_scenario():
+    cfg = _cfg(train={"freqs": [0.5, 1.0], "duration": 0.2, "seeds": [0]})
+    ctrl, _ = tconfig.start_params(cfg)
+    rp = tconfig.build_reparam(cfg)
+    obj = make_objective(ctrl, rp, cfg.train, cfg.objective)
+    sc, _ = build_scenarios(cfg.train)
+    z = {k: jnp.asarray(v) for k, v in rp.init().items()}
+    n = sc.size
+    zeros = {k: jnp.zeros((n,) + v.shape) for k, v in z.items()}
+    plain = obj.loss_and_grad(z, sc, 2e-6, 0.0)
+    assert_tree_allclose(obj.loss_and_grad(z, sc, 2e-6, 0.0, zeros), plain, rtol=1e-12, atol=0)
+    # the same offset for every scenario is a shift of z
+    d = {k: 0.1 * (i + 1) * jnp.ones_like(v) for i, (k, v) in enumerate(sorted(z.items()))}
+    same = {k: jnp.broadcast_to(v, (n,) + v.shape) for k, v in d.items()}
+    shifted = {k: z[k] + d[k] for k in z}
+    assert_tree_allclose(obj.loss_and_grad(z, sc, 2e-6, 0.0, same), obj.loss_and_grad(shifted, sc, 2e-6, 0.0),
+                         rtol=1e-10, atol=0)
+    assert float(obj.loss(z, sc, 2e-6, same)[0]) == pytest.approx(float(obj.loss(shifted, sc, 2e-6)[0]), rel=1e-12)
+    # offsets: one independent N(0, sigma^2) draw per scenario and leaf
+    from tuning.objective import smoothing_offsets
+
+    off = smoothing_offsets(jax.random.PRNGKey(0), {"a": jnp.zeros(()), "b": jnp.zeros((3,))}, 4000, 0.3)
+    assert off["a"].shape == (4000,) and off["b"].shape == (4000, 3)
+    assert float(jnp.std(off["b"])) == pytest.approx(0.3, rel=0.05)
+    assert abs(float(jnp.mean(off["a"]))) < 0.03
+
+
+def test_smoothed_tuner_runs_and_records_sigma(tuner):
+    _, rp, obj, sc = tuner
+    cfg = dataclasses.replace(tuner[0].cfg, smoothing_start=0.2, smoothing_end=0.0, iterations=3)
+    tu = Tuner(obj, sc, cfg, seed=0)
+    st = tu.run(tu.init(rp.init()), progress=False)
+    assert [r["smoothing"] for r in st.history] == pytest.approx([0.2, 0.1, 0.0])
+    assert tu.n_traces == 1  # sigma = 0 at the end passes zero offsets: no retrace
+    assert st.n_skipped == 0
+
+
 @pytest.mark.slow
 def test_cli_tiny_end_to_end(tmp_path):
     from jaxforce.cli import main

@@ -169,6 +169,12 @@ class OptimizerConfig:
       resample_noise: draw fresh sensor noise each step (else the fixed seeds).
       boundary_start, boundary_end: SMC boundary layer (units of ``s ~ 1e-5``)
         annealed geometrically over the run; the result is evaluated with the exact sign.
+      smoothing_start, smoothing_end: randomised smoothing (std of a Gaussian
+        offset of ``z`` drawn per scenario and step; 0: off), annealed linearly
+        over the run. The step then descends the Gaussian-smoothed objective
+        ``E[L(z + sigma eps)]``, whose gradient stays informative where the exact
+        objective is rough on scales below ``sigma`` (see docs/tuning.md); the
+        guard compares both points with the same offsets.
       eval_every: evaluate the exact-sign objective on the full training set
         every this many steps (monitoring, not counted in the simulation budget; 0: off).
       inject_nan_at: steps whose loss is replaced by NaN (fault injection for tests).
@@ -190,6 +196,8 @@ class OptimizerConfig:
     resample_noise: bool = True
     boundary_start: float = 2e-6
     boundary_end: float = 1e-8
+    smoothing_start: float = 0.0
+    smoothing_end: float = 0.0
     eval_every: int = 10
     max_consecutive_errors: int = 1000
     inject_nan_at: tuple[int, ...] = ()
@@ -211,6 +219,8 @@ class OptimizerConfig:
         _check_pos(w, "batch_size", self.batch_size, integer=True, allow_zero=True)
         _check_pos(w, "boundary_start", self.boundary_start, allow_zero=True)
         _check_pos(w, "boundary_end", self.boundary_end, allow_zero=True)
+        _check_pos(w, "smoothing_start", self.smoothing_start, allow_zero=True)
+        _check_pos(w, "smoothing_end", self.smoothing_end, allow_zero=True)
         _check_pos(w, "eval_every", self.eval_every, integer=True, allow_zero=True)
         _check_pos(w, "max_consecutive_errors", self.max_consecutive_errors, integer=True)
 

@@ -200,12 +200,18 @@ class Objective:
         """The per-scenario transform before aggregation (``log``: a geometric-mean objective)."""
         return jnp.log(J) if self.cfg.transform == "log" else J
 
-    def loss(self, z: dict, sc: Scenarios, boundary) -> tuple[Any, PerScenario]:
-        params = self.params_at(z, boundary)
-        per = jax.vmap(lambda s: self.one(params, s))(sc)
+    def loss(self, z: dict, sc: Scenarios, boundary, dz: dict | None = None) -> tuple[Any, PerScenario]:
+        """The aggregated objective at ``z``; with ``dz`` (a leading scenario axis on every leaf),
+        scenario ``i`` runs at ``z + dz[i]`` (randomised smoothing, see :meth:`loss_and_grad`)."""
+        if dz is None:
+            params = self.params_at(z, boundary)
+            per = jax.vmap(lambda s: self.one(params, s))(sc)
+        else:
+            per = jax.vmap(lambda d, s: self.one(self.params_at(_shift(z, d), boundary), s))(dz, sc)
         return self.aggregate(self.scenario_loss(per.J)), per
 
-    def loss_and_grad(self, z: dict, sc: Scenarios, boundary, clip) -> tuple[Any, PerScenario, dict]:
+    def loss_and_grad(self, z: dict, sc: Scenarios, boundary, clip, dz: dict | None = None
+                      ) -> tuple[Any, PerScenario, dict]:
         """Loss and its ``z``-gradient with each scenario's gradient clipped to norm ``clip`` (<= 0: no clip).
 
         Per-scenario gradients come from ``vmap(grad)`` (one batched backward
@@ -214,13 +220,23 @@ class Objective:
         combine the clipped gradients. Clipping bounds the influence of a
         scenario whose loop oscillates (contact loss, sign switching), where the
         pathwise derivative is large and unreliable.
+
+        ``dz`` (same leaves as ``z`` with a leading scenario axis): scenario
+        ``i`` is evaluated and differentiated at ``z + dz[i]``. With
+        ``dz ~ N(0, sigma^2)`` the loss and gradient are unbiased estimates of
+        the Gaussian-smoothed objective ``E[L(z + sigma eps)]`` and of its
+        gradient (randomised smoothing): where the exact objective is rough on
+        a scale below ``sigma`` (chattering, contact loss), the smoothed one
+        still has a useful descent direction.
         """
-        def one_loss(z_, s):
-            params = self.params_at(z_, boundary)
+        def one_loss(z_, d, s):
+            params = self.params_at(_shift(z_, d), boundary)
             per = self.one(params, s)
             return self.scenario_loss(per.J), per
 
-        (Ji, per), gi = jax.vmap(jax.value_and_grad(one_loss, has_aux=True), in_axes=(None, 0))(z, sc)
+        if dz is None:
+            dz = jax.tree_util.tree_map(lambda v: jnp.zeros((sc.size,) + jnp.shape(v), jnp.result_type(v)), z)
+        (Ji, per), gi = jax.vmap(jax.value_and_grad(one_loss, has_aux=True), in_axes=(None, 0, 0))(z, dz, sc)
         loss, w = jax.value_and_grad(self.aggregate)(Ji)
         norms = jnp.sqrt(sum(jnp.sum(jnp.square(v).reshape(v.shape[0], -1), axis=1) for v in gi.values()))
         safe = jnp.where(norms > 0, norms, 1.0)
@@ -232,6 +248,19 @@ class Objective:
         """The same objective for fixed parameters (e.g. the shipped defaults)."""
         per = jax.vmap(lambda s: self.one(params, s))(sc)
         return self.aggregate(self.scenario_loss(per.J)), per
+
+
+def _shift(z: dict, dz: dict | None) -> dict:
+    return z if dz is None else {k: v + dz[k] for k, v in z.items()}
+
+
+def smoothing_offsets(key, z: dict, n: int, sigma: float) -> dict:
+    """``n`` independent Gaussian offsets of ``z`` with std ``sigma`` (leading axis ``n``), one per scenario."""
+    out = {}
+    for i, (k, v) in enumerate(sorted(z.items())):
+        e = jax.random.normal(jax.random.fold_in(key, i), (n,) + jnp.shape(v), jnp.result_type(v))
+        out[k] = sigma * e
+    return out
 
 
 def make_objective(ctrl, reparam: Reparam, sc: ScenarioConfig, cfg: ObjectiveConfig, *, checkpoint: bool = True) -> Objective:

@@ -31,7 +31,7 @@ from jaxforce import ParameterError
 from jaxforce.io import atomic_savez
 
 from .config import OptimizerConfig
-from .objective import Objective, Scenarios, summarize
+from .objective import Objective, Scenarios, smoothing_offsets, summarize
 
 
 def lr_schedule(cfg: OptimizerConfig) -> optax.Schedule:
@@ -50,6 +50,12 @@ def lr_schedule(cfg: OptimizerConfig) -> optax.Schedule:
 def make_optimizer(cfg: OptimizerConfig) -> optax.GradientTransformation:
     inner = optax.chain(optax.clip_by_global_norm(cfg.clip_norm), optax.adam(lr_schedule(cfg)))
     return optax.apply_if_finite(inner, cfg.max_consecutive_errors)
+
+
+def smoothing_at(cfg: OptimizerConfig, it: int) -> float:
+    """Randomised-smoothing std at step ``it``: linear from ``smoothing_start`` to ``smoothing_end``."""
+    frac = it / max(1, cfg.iterations - 1)
+    return float(cfg.smoothing_start + (cfg.smoothing_end - cfg.smoothing_start) * frac)
 
 
 def boundary_at(cfg: OptimizerConfig, it: int) -> float:
@@ -106,13 +112,13 @@ class Tuner:
         self.fault_steps = set(cfg.inject_nan_at)  # fault injection: steps whose loss becomes NaN
         opt = self.opt
 
-        def step(z, opt_state, sc, boundary, poison, step_scale):
+        def step(z, opt_state, sc, boundary, poison, step_scale, dz):
             self.n_traces += 1
 
             if cfg.scenario_clip > 0:
-                loss, per, g = objective.loss_and_grad(z, sc, boundary, cfg.scenario_clip)
+                loss, per, g = objective.loss_and_grad(z, sc, boundary, cfg.scenario_clip, dz)
             else:
-                (loss, per), g = jax.value_and_grad(lambda z_: objective.loss(z_, sc, boundary), has_aux=True)(z)
+                (loss, per), g = jax.value_and_grad(lambda z_: objective.loss(z_, sc, boundary, dz), has_aux=True)(z)
             loss = loss + poison
             ok = jnp.isfinite(loss) & _tree_finite(g)
             g = jax.tree_util.tree_map(lambda a: jnp.where(ok, a, jnp.nan), g)
@@ -120,7 +126,7 @@ class Tuner:
             updates = jax.tree_util.tree_map(lambda u: step_scale * u, updates)
             z_new = optax.apply_updates(z, updates)
             if cfg.guard:
-                cand = objective.loss(z_new, sc, boundary)[0]
+                cand = objective.loss(z_new, sc, boundary, dz)[0]
                 accept = jnp.isfinite(cand) & (cand <= loss + cfg.guard_tol * jnp.abs(loss))
             else:
                 cand, accept = loss, jnp.asarray(True)
@@ -152,12 +158,18 @@ class Tuner:
         key, sub = jax.random.split(st.key)
         sc = self.batch(sub)
         b = boundary_at(self.cfg, it)
+        sigma = smoothing_at(self.cfg, it)
+        # Smoothing offsets from a key of their own (fold_in), so that runs without smoothing keep
+        # exactly the scenario and noise draws they had before smoothing existed.
+        # (Offsets are passed whenever smoothing is configured, zeros at sigma = 0, so the step never retraces.)
+        smooth = self.cfg.smoothing_start > 0 or self.cfg.smoothing_end > 0
+        dz = smoothing_offsets(jax.random.fold_in(sub, 7), st.z, sc.size, sigma) if smooth else None
         poison = math.nan if it in self.fault_steps else 0.0
         dtype = jnp.result_type(float)
         t0 = time.perf_counter()
         z, opt_state, loss, per, gnorm, ok, accept, cand = self._step(
             st.z, st.opt_state, sc, jnp.asarray(b, dtype), jnp.asarray(poison, dtype),
-            jnp.asarray(st.step_scale, dtype))
+            jnp.asarray(st.step_scale, dtype), dz)
         loss = float(loss)
         ok, accept = bool(ok), bool(accept)
         certified = None
@@ -176,6 +188,7 @@ class Tuner:
             "loss": loss if ok else None,
             "skipped": not ok,
             "boundary": b,
+            "smoothing": sigma,
             "lr": float(lr_schedule(self.cfg)(it)),
             "rmse": s["rmse_mean"],
             "maxae": s["maxae_mean"],
