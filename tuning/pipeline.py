@@ -275,8 +275,9 @@ def _compare(st, b: dict, start_loss: float, tune_s: float, ratio: float | None,
     if base_heldout is not None and grad_heldout is not None:
         better = "gradient tuner" if grad_heldout < base_heldout else "baseline"
         verdict += (f" On the held-out scenarios the {better} is better ({grad_heldout:.4g} for the gradient "
-                    f"tuner vs {base_heldout:.4g}). See docs/tuning.md for why the pathwise gradient fails where "
-                    "the loop oscillates.")
+                    f"tuner vs {base_heldout:.4g}; the configured objective, not the arithmetic means of RMSE "
+                    "and MaxAE, which the tables give). docs/tuning.md discusses where the pathwise gradient "
+                    "fails (oscillating loops, a rough objective) and what randomised smoothing changes.")
     return {"method": b["method"], "budget_sims": st.sims, "grad_sims": st.sims, "base_sims": b["sims"],
             "grad_final": g_final, "base_final": b_final, "reach_sims": reach, "factor": factor,
             "grad_wall_s": tune_s, "base_wall_s": b["wall_s"], "grad_cost_ratio": ratio if ratio else float("nan"),
