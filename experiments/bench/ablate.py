@@ -1,0 +1,169 @@
+"""Where the time of a batched run goes: same-process A/B timings of variants of the loop.
+
+    python -m experiments.bench.ablate                 # N = 4096, 200 steps, writes experiments/bench/results/ablate.{json,md}
+    python -m experiments.bench.ablate --n 1024 --steps 500 --swept-nu
+
+Each variant patches one piece of the model *before* its function is traced
+(``jax.clear_caches()`` between variants, so nothing is reused), and all
+variants are compiled in this one process and then timed interleaved, call
+by call, so that machine load affects them alike (the machine is noisy:
+separate processes differ by 10-20 %). Variants that remove a piece of the
+model give wrong results on purpose: only their times matter. The
+``rbf_reductions`` variant is the previous formulation of the RBF network
+(``jnp.sum`` over the 3 coordinates, ``w @ phi``), which must give the same
+sums as the current one (the script checks and prints it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+VARIANTS = ("base", "rbf_reductions", "no_friction", "substeps_5", "no_rbf_features")
+
+
+def _patch(name: str):
+    """Apply variant ``name``; returns the function that undoes it."""
+    import jax.numpy as jnp
+
+    from jaxforce import plant
+    from jaxforce.controllers import learning
+
+    sim = sys.modules["jaxforce.simulate"]
+    if name == "rbf_reductions":
+        f0, d0 = learning.features, learning.dot_last
+
+        def features(p, chi):
+            d2 = jnp.sum(jnp.square(chi / p.scale - p.centres), axis=-1)
+            phi = jnp.exp(-d2 / jnp.square(p.widths))
+            return jnp.concatenate([jnp.ones_like(phi[:1]), phi])
+
+        learning.features, learning.dot_last = features, (lambda a, b: a @ b)
+        return lambda: (setattr(learning, "features", f0), setattr(learning, "dot_last", d0))
+    if name == "no_friction":
+        f0 = plant.friction_force
+        plant.friction_force = lambda v, z, f: 0.0 * v
+        return lambda: setattr(plant, "friction_force", f0)
+    if name == "substeps_5":
+        f0 = sim.control_period
+
+        def control_period(controller, params, world, *a, **k):
+            return f0(controller, params, world.replace(substeps=5), *a, **k)
+
+        sim.control_period = control_period
+        return lambda: setattr(sim, "control_period", f0)
+    if name == "no_rbf_features":
+        f0 = learning.features
+        learning.features = lambda p, chi: jnp.concatenate([jnp.ones_like(chi[:1]), 0.0 * p.widths + chi[0]])
+        return lambda: setattr(learning, "features", f0)
+    return lambda: None
+
+
+def run(n: int, steps: int, repeats: int, swept_nu: bool, variants=VARIANTS) -> dict:
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import jaxforce as jf
+
+    ctrl = jf.controller("proposed")
+    params = ctrl.default_params()
+    world = jf.world("default")
+    ref = jf.sinusoid(0.5)
+    lam = jnp.linspace(1e4, 4e4, n)
+    nus = jnp.linspace(1.3, 1.7, n)
+    seeds = jnp.arange(n)
+
+    def one(lam_i, nu_i, seed):
+        mem = world.membrane.replace(lam=lam_i, nu=nu_i) if swept_nu else world.membrane.replace(lam=lam_i)
+        r = jf.simulate(ctrl, params, world.replace(membrane=mem), ref, jax.random.PRNGKey(seed), n_steps=steps,
+                        options=jf.SimOptions(record=False), allow_unstable=True)
+        return r.acc.sum_e2
+
+    fns, sums, compile_s = {}, {}, {}
+    for name in variants:
+        jax.clear_caches()
+        undo = _patch(name)
+        try:
+            t0 = time.perf_counter()
+            fns[name] = jax.jit(jax.vmap(one)).lower(lam, nus, seeds).compile()
+            compile_s[name] = time.perf_counter() - t0
+        finally:
+            undo()
+        sums[name] = np.asarray(fns[name](lam, nus, seeds))
+    times = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(lam, nus, seeds))
+            times[k].append(time.perf_counter() - t0)
+    base = statistics.median(times["base"])
+    rows = []
+    for k in fns:
+        med = statistics.median(times[k])
+        rows.append({
+            "variant": k, "ns_per_run_step": med / (n * steps) * 1e9, "share_of_base": med / base,
+            "speedup_vs_base": base / med, "min_ms": 1e3 * min(times[k]), "max_ms": 1e3 * max(times[k]),
+            "compile_s": compile_s[k],
+            "max_rel_diff_sum_e2_vs_base": float(np.max(np.abs(sums[k] - sums["base"]) / np.abs(sums["base"]))),
+        })
+    return {"n": n, "steps": steps, "repeats": repeats, "swept_nu": swept_nu, "devices": len(jax.devices()),
+            "dtype": str(jnp.result_type(float)), "rows": rows}
+
+
+DESCR = {
+    "base": "current loop (10 RK4 substeps)",
+    "rbf_reductions": "previous RBF formulation (jnp.sum, w @ phi)",
+    "no_friction": "friction force removed (exp + tanh per RK4 stage)",
+    "substeps_5": "5 instead of 10 RK4 substeps",
+    "no_rbf_features": "RBF features replaced by a constant",
+}
+
+
+def markdown(res: dict) -> str:
+    head = (f"# Batched-run ablation\n\nN = {res['n']} runs x {res['steps']} steps, {res['dtype']}, "
+            f"{res['devices']} device(s), nu {'swept' if res['swept_nu'] else 'fixed at 1.5'}; medians of "
+            f"{res['repeats']} interleaved calls in one process (`python -m experiments.bench.ablate`).\n\n"
+            "| variant | ns per run-step | share of base | max rel. diff of sum e^2 vs base |\n|---|---|---|---|\n")
+    return head + "".join(
+        f"| {DESCR.get(r['variant'], r['variant'])} | {r['ns_per_run_step']:.0f} | {100 * r['share_of_base']:.0f} % "
+        f"| {r['max_rel_diff_sum_e2_vs_base']:.1e} |\n" for r in res["rows"])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m experiments.bench.ablate", description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=4096)
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--swept-nu", action="store_true", help="a different nu per run (general power)")
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
+    ap.add_argument("--out", default="experiments/bench/results", help="folder for ablate.json / ablate.md")
+    a = ap.parse_args(argv)
+    if a.n < 1 or a.steps < 1 or a.repeats < 1:
+        ap.error("--n, --steps and --repeats must be >= 1")
+    from jaxforce.xla_env import apply
+
+    apply()
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    res = run(a.n, a.steps, a.repeats, a.swept_nu, ["base"] + [v for v in a.variants if v != "base"])
+    md = markdown(res)
+    print(md)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = "ablate_swept_nu" if a.swept_nu else "ablate"
+    from jaxforce.io import atomic_write_text
+
+    atomic_write_text(out / f"{stem}.json", json.dumps(res, indent=2))
+    atomic_write_text(out / f"{stem}.md", md)
+    print(f"wrote {out / stem}.json and .md")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,28 @@
+"""The batched-run ablation (experiments/bench/ablate.py): runs end to end, and the previous RBF
+formulation (small reductions) gives the same results as the current one (explicit additions)."""
+
+from __future__ import annotations
+
+import json
+
+from experiments.bench import ablate
+
+
+def test_ablation_tiny_and_rbf_formulations_agree(tmp_path):
+    res = ablate.run(n=8, steps=200, repeats=1, swept_nu=True, variants=("base", "rbf_reductions", "no_friction"))
+    rows = {r["variant"]: r for r in res["rows"]}
+    assert set(rows) == {"base", "rbf_reductions", "no_friction"}
+    assert rows["base"]["share_of_base"] == 1.0
+    assert rows["rbf_reductions"]["max_rel_diff_sum_e2_vs_base"] <= 1e-12
+    # removing the friction changes the loop (once the tool moves): the check would see a wrong formulation
+    assert rows["no_friction"]["max_rel_diff_sum_e2_vs_base"] > 1e-6
+    md = ablate.markdown(res)
+    assert "previous RBF formulation" in md and md.count("\n| ") == 4
+
+
+def test_ablation_cli_writes_json(tmp_path):
+    assert ablate.main(["--n", "4", "--steps", "10", "--repeats", "1", "--variants", "base", "substeps_5",
+                        "--out", str(tmp_path)]) == 0
+    res = json.loads((tmp_path / "ablate.json").read_text())
+    assert [r["variant"] for r in res["rows"]] == ["base", "substeps_5"]
+    assert (tmp_path / "ablate.md").exists()
