@@ -275,9 +275,10 @@ def _simulate(
                              options.unroll_substeps)
         meas, u, u_app, aux = per.meas, per.u, per.u_applied, per.aux
         ps_new, amp_new, cs_new, queue_new = per.plant_state, per.amp, per.ctrl_state, per.queue
-        # Ideal nonlinear input of eq. 12 from the true state: b u_n* = m x'' + c x' + k x + f_n.
-        a = plant_mod.acceleration(ps, per.u_drive, p, mem)
-        u_n_star = (p.m * a + p.c * ps.v + p.k * ps.x + plant_mod.nonlinear_force(ps, p)) / p.b
+        # Ideal nonlinear input of eq. 12 from the true state: b u_n* = m x'' + c x' + k x + f_n, which
+        # by eq. 1 (with the drive output held over the period) is b q(u) - F: no second evaluation
+        # of the friction law is needed.
+        u_n_star = per.u_drive - F_true / p.b
         F_new = contact_force(ps_new.x, ps_new.v, mem) if sens.amp_filter else amp_new
 
         live = status.code == OK

@@ -152,12 +152,30 @@ def test_effort_window_is_first_five_seconds():
     np.testing.assert_allclose(m.effort_nn, np.sum(np.abs(np.asarray(r.traj.u_NN)[:5000])), rtol=1e-10)
 
 
-def test_u_n_star_is_the_ideal_input_of_eq12():
-    # from eq. 1: b u_n* = m x'' + c x' + k x + f_n = b q(u) - F, on the true state
-    w = jf.world("ideal")
+@pytest.mark.parametrize("preset", ["ideal", "default"])
+def test_u_n_star_is_the_ideal_input_of_eq12(preset):
+    # eq. 12 evaluated term by term on the recorded true state: b u_n* = m x'' + c x' + k x + f_n, with
+    # x'' from the plant's own eq. 1 (the simulator uses the equivalent b q(u) - F)
+    from jaxforce import plant as plant_mod
+
+    w = jf.world(preset)
+    p = w.plant
     r = jf.simulate(CTRL, P0, w, REF, n_steps=N)
-    q = np.asarray(jf.drive_output(r.traj.u_applied, w.plant.drive))
-    np.testing.assert_allclose(r.traj.u_n_star, q - np.asarray(r.traj.F) / w.plant.b, atol=1e-10)
+    tr = r.traj
+    q = jf.drive_output(tr.u_applied, p.drive)
+    z = jnp.zeros_like(tr.x)
+    # the recorded trajectory has no Bouc-Wen state: take it from a replay of the plant with the same inputs
+    def period(ps, qk):
+        out = ps.z_bw
+        ps = jax.lax.fori_loop(0, w.substeps, lambda _, y: plant_mod.step(y, qk, w.Ts / w.substeps, p, w.membrane), ps)
+        return ps, (out, ps.x)
+
+    _, (zbw, x_next) = jax.jit(lambda q_: jax.lax.scan(period, plant_mod.initial_state(tr.x[0]), q_))(q)
+    np.testing.assert_allclose(x_next[:-1], tr.x[1:], rtol=0, atol=1e-15)  # the replay is the same run
+    s = plant_mod.PlantState(tr.x, tr.v, zbw, z)
+    a = plant_mod.acceleration(s, q, p, w.membrane)
+    expected = (p.m * a + p.c * tr.v + p.k * tr.x + plant_mod.nonlinear_force(s, p)) / p.b
+    np.testing.assert_allclose(tr.u_n_star, expected, atol=1e-9)
 
 
 @pytest.mark.parametrize("freq", [0.2, 0.5, 1.0])
