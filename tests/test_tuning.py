@@ -222,7 +222,7 @@ def test_smoothing_offsets_shift_each_scenario():
     assert abs(float(jnp.mean(off["a"]))) < 0.03
 
 
-def test_smoothed_tuner_runs_and_records_sigma(tuner):
+def test_smoothed_tuner_runs_records_sigma_and_resumes(tuner, tmp_path):
     _, rp, obj, sc = tuner
     cfg = dataclasses.replace(tuner[0].cfg, smoothing_start=0.2, smoothing_end=0.0, iterations=3)
     tu = Tuner(obj, sc, cfg, seed=0)
@@ -230,6 +230,11 @@ def test_smoothed_tuner_runs_and_records_sigma(tuner):
     assert [r["smoothing"] for r in st.history] == pytest.approx([0.2, 0.1, 0.0])
     assert tu.n_traces == 1  # sigma = 0 at the end passes zero offsets: no retrace
     assert st.n_skipped == 0
+    # the offsets come from the checkpointed key: an interrupted run resumes to the same point
+    ck = tmp_path / "checkpoint.npz"
+    tu.run(tu.init(rp.init()), progress=False, checkpoint_path=ck, every=1, stop_after=2)
+    done = tu.run(load_checkpoint(ck, tu, rp.init(), fp=""), progress=False)
+    assert_tree_allclose(done.z, st.z, rtol=0, atol=0)
 
 
 @pytest.mark.slow
