@@ -18,6 +18,7 @@ def test_ablation_tiny_and_rbf_formulations_agree(tmp_path):
     assert rows["no_friction"]["max_rel_diff_sum_e2_vs_base"] > 1e-6
     md = ablate.markdown(res)
     assert "previous RBF formulation" in md and md.count("\n| ") == 4
+    assert all(r["cores_used"] > 0 for r in res["rows"])
 
 
 def test_ablation_cli_writes_json(tmp_path):

@@ -96,11 +96,13 @@ def run(n: int, steps: int, repeats: int, swept_nu: bool, variants=VARIANTS) -> 
             undo()
         sums[name] = np.asarray(fns[name](lam, nus, seeds))
     times = {k: [] for k in fns}
+    cpu = {k: 0.0 for k in fns}
     for _ in range(repeats):
         for k, f in fns.items():
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             jax.block_until_ready(f(lam, nus, seeds))
             times[k].append(time.perf_counter() - t0)
+            cpu[k] += time.process_time() - c0
     base = statistics.median(times["base"])
     rows = []
     for k in fns:
@@ -108,7 +110,7 @@ def run(n: int, steps: int, repeats: int, swept_nu: bool, variants=VARIANTS) -> 
         rows.append({
             "variant": k, "ns_per_run_step": med / (n * steps) * 1e9, "share_of_base": med / base,
             "speedup_vs_base": base / med, "min_ms": 1e3 * min(times[k]), "max_ms": 1e3 * max(times[k]),
-            "compile_s": compile_s[k],
+            "compile_s": compile_s[k], "cores_used": cpu[k] / sum(times[k]),
             "max_rel_diff_sum_e2_vs_base": float(np.max(np.abs(sums[k] - sums["base"]) / np.abs(sums["base"]))),
         })
     return {"n": n, "steps": steps, "repeats": repeats, "swept_nu": swept_nu, "devices": len(jax.devices()),
@@ -128,10 +130,13 @@ def markdown(res: dict) -> str:
     head = (f"# Batched-run ablation\n\nN = {res['n']} runs x {res['steps']} steps, {res['dtype']}, "
             f"{res['devices']} device(s), nu {'swept' if res['swept_nu'] else 'fixed at 1.5'}; medians of "
             f"{res['repeats']} interleaved calls in one process (`python -m experiments.bench.ablate`).\n\n"
-            "| variant | ns per run-step | share of base | max rel. diff of sum e^2 vs base |\n|---|---|---|---|\n")
+            "Wall time per run-step; XLA:CPU spreads a one-device batch's large kernels over several cores "
+            "(`cores used` = process CPU time / wall time).\n\n"
+            "| variant | ns per run-step (wall) | share of base | cores used | max rel. diff of sum e^2 vs base |\n"
+            "|---|---|---|---|---|\n")
     return head + "".join(
         f"| {DESCR.get(r['variant'], r['variant'])} | {r['ns_per_run_step']:.0f} | {100 * r['share_of_base']:.0f} % "
-        f"| {r['max_rel_diff_sum_e2_vs_base']:.1e} |\n" for r in res["rows"])
+        f"| {r['cores_used']:.2f} | {r['max_rel_diff_sum_e2_vs_base']:.1e} |\n" for r in res["rows"])
 
 
 def main(argv=None) -> int:
