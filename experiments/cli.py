@@ -31,8 +31,7 @@ def _load_params(specs: list[str]) -> tuple[dict, dict]:
 
     params, files = {}, {}
     for spec in specs:
-        name, path = spec.split("=", 1) if "=" in spec and not spec.startswith(("./", "/")) else (None, spec)
-        got, p = jaxforce.io.load_params(path, expect=name)
+        got, p, path = jaxforce.io.load_params_spec(spec)
         params[got], files[got] = p, path
     return params, files
 

@@ -21,8 +21,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, help="TOML sweep configuration (see docs/sweeps.md); flags override it")
     p.add_argument("--controller", action="append", dest="controllers", default=None,
                    help="controller to evaluate (repeat for side-by-side maps; default proposed)")
-    p.add_argument("--params", action="append", dest="params_files", default=None,
-                   help="parameter file (JSON/TOML) for the controller it names (repeatable)")
+    p.add_argument("--params", action="append", dest="params_files", default=None, metavar="[NAME=]FILE",
+                   help="parameter file (JSON/TOML) for the controller it names (repeatable); NAME= insists "
+                        "on that controller")
     p.add_argument("--world", default=None, help="world preset: default, ideal, harsh")
     p.add_argument("--membrane", default=None, help="membrane preset: single_layer, two_layer")
     p.add_argument("--freq", type=float, default=None, help="reference frequency, Hz (default 0.5)")

@@ -51,6 +51,25 @@ def read_mapping(path: str | os.PathLike, what: str = "file") -> dict:
     return data
 
 
+def split_params_spec(spec: str | os.PathLike) -> tuple[str | None, str]:
+    """A ``--params`` argument: ``"NAME=FILE"`` -> ``(NAME, FILE)``, ``"FILE"`` -> ``(None, FILE)``.
+
+    A path starting with ``./`` or ``/`` is never split (for file names that contain ``=``).
+    """
+    spec = str(spec)
+    if "=" in spec and not spec.startswith(("./", "/")):
+        name, path = spec.split("=", 1)
+        return name, path
+    return None, spec
+
+
+def load_params_spec(spec: str | os.PathLike) -> tuple[str, Any, str]:
+    """:func:`load_params` for a ``[NAME=]FILE`` argument; returns ``(controller name, params, path)``."""
+    name, path = split_params_spec(spec)
+    got, params = load_params(path, expect=name)
+    return got, params, path
+
+
 def load_params(path: str | os.PathLike, expect: str | None = None) -> tuple[str, Any]:
     """Read a parameter file; returns ``(controller name, params)``.
 

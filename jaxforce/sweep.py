@@ -1372,11 +1372,12 @@ def _cells(x, y, z, ok, log, bins):
 
 
 def params_files_from_paths(paths: Iterable[str | os.PathLike]) -> tuple[tuple[str, str], ...]:
-    """``((controller, path), ...)`` for parameter files, each keyed by the controller it names."""
-    from .io import load_params
+    """``((controller, path), ...)`` for ``[NAME=]FILE`` parameter arguments, each keyed by the controller
+    its file names (``NAME=``, as in ``jaxforce experiment``, insists on that controller)."""
+    from .io import load_params_spec
 
     out = []
-    for path in paths:
-        name, _ = load_params(path)
-        out.append((name, str(path)))
+    for spec in paths:
+        name, _, path = load_params_spec(spec)
+        out.append((name, path))
     return tuple(out)

@@ -72,3 +72,20 @@ def test_manifest_has_config_seed_versions():
     m = manifest({"k": 1}, seed=5)
     assert m["config"] == {"k": 1} and m["seed"] == 5
     assert {"jax", "jaxlib", "numpy", "jaxforce", "devices"} <= set(m["versions"])
+
+
+def test_params_spec_name_prefix(tmp_path):
+    from jaxforce.io import load_params_spec, split_params_spec
+    from jaxforce.sweep import params_files_from_paths
+
+    assert split_params_spec("proposed=a/b.json") == ("proposed", "a/b.json")
+    assert split_params_spec("a/b.json") == (None, "a/b.json")
+    assert split_params_spec("./x=y.json") == (None, "./x=y.json")
+    path = tmp_path / "p.json"
+    save_params(path, "pid_dob", jf.controller("pid_dob").default_params())
+    name, p, got_path = load_params_spec(f"pid_dob={path}")
+    assert name == "pid_dob" and got_path == str(path) and float(p.kp) == 50.0
+    # the sweep accepts the same forms as `jaxforce experiment --params`
+    assert params_files_from_paths([str(path), f"pid_dob={path}"]) == (("pid_dob", str(path)),) * 2
+    with pytest.raises(jf.ParameterError, match="not 'proposed'"):
+        params_files_from_paths([f"proposed={path}"])
