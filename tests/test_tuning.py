@@ -237,6 +237,20 @@ def test_smoothed_tuner_runs_records_sigma_and_resumes(tuner, tmp_path):
     assert_tree_allclose(done.z, st.z, rtol=0, atol=0)
 
 
+def test_probe_tiny(tmp_path):
+    from tuning import probe
+
+    assert probe.main(["--config", TINY, "--steps", "0.5", "--quiet", "--out", str(tmp_path)]) == 0
+    res = json.loads((tmp_path / "probe.json").read_text())
+    assert {r["param"] for r in res["rows"]} == set(GAINS)
+    for r in res["rows"]:
+        assert set(r["values"]) == {"-0.5", "+0.5"} and all(math.isfinite(v) for v in r["values"].values())
+        lo, hi = r["values"]["-0.5"], r["values"]["+0.5"]
+        assert r["local_max_at_steps"] == ([0.5] if (lo < res["start"] and hi < res["start"]) else [])
+    with pytest.raises(SystemExit):
+        probe.main(["--config", TINY, "--steps", "0"])
+
+
 @pytest.mark.slow
 def test_cli_tiny_end_to_end(tmp_path):
     from jaxforce.cli import main

@@ -1,0 +1,100 @@
+"""Landscape probe: the exact-sign training objective at +-steps along each tuned coordinate.
+
+    python -m tuning.probe --config tuning/configs/robust_membranes.toml            # steps 0.25 and 0.5
+    python -m tuning.probe --config ... --steps 0.1 0.25 1.0 --out tuning/results/robust_membranes
+
+A local gradient method needs the objective to be smooth on the scale of its
+steps. This command evaluates the configured objective (exact sign, the full
+training set, fixed noise seeds) at the start point ``z0`` and at
+``z0 +- step`` along each tuned coordinate of ``z`` (log-gain units for the
+positive gains), and flags the start as a *local maximum* along a coordinate
+when both neighbours are lower: there the pathwise gradient describes
+wiggles, not the trend (docs/tuning.md, "Why smoothing is needed").
+Writes ``probe.json`` into ``--out`` (if given) with the config, the seed and
+every value.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def probe(cfg, steps=(0.25, 0.5), progress: bool = True) -> dict:
+    """The exact training objective at ``z0`` and at ``z0 +- s e_k`` for each step ``s`` and coordinate ``k``."""
+    import jax.numpy as jnp
+    import numpy as np
+    from tqdm import tqdm
+
+    from .pipeline import setup
+
+    S = setup(cfg)
+    z0 = {k: jnp.asarray(v) for k, v in S.reparam.init(S.params0).items()}
+    names = [k for k in sorted(z0) if np.size(z0[k]) == 1]
+    start = S.eval_train(z0)
+    rows = []
+    bar = tqdm(total=len(names) * len(steps) * 2, desc="probe", disable=not progress)
+    for k in names:
+        row = {"param": k, "values": {}}
+        for s in steps:
+            for sign in (-1, 1):
+                z = dict(z0)
+                z[k] = z0[k] + sign * s
+                row["values"][f"{sign * s:+g}"] = S.eval_train(z)
+                bar.update(1)
+        lo = [row["values"][f"{-s:+g}"] for s in steps]
+        hi = [row["values"][f"{s:+g}"] for s in steps]
+        row["local_max_at_steps"] = [float(s) for s, a, b in zip(steps, lo, hi) if a < start and b < start]
+        rows.append(row)
+    bar.close()
+    return {"config": cfg.name, "seed": cfg.seed, "steps": list(steps), "start": start, "rows": rows,
+            "note": "exact-sign training objective; z-units (log of the gain for positive gains)"}
+
+
+def table(res: dict) -> str:
+    cols = [f"{sign * s:+g}" for s in res["steps"] for sign in (-1, 1)]
+    out = [f"start: {res['start']:.4f}", "| param | " + " | ".join(cols) + " | local max at steps |",
+           "|---|" + "---|" * len(cols) + "---|"]
+    for r in res["rows"]:
+        vals = " | ".join(f"{r['values'][c]:.4f}" for c in cols)
+        out.append(f"| `{r['param']}` | {vals} | {', '.join(f'{s:g}' for s in r['local_max_at_steps']) or '-'} |")
+    return "\n".join(out)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tuning.probe", description=__doc__.splitlines()[0])
+    ap.add_argument("--config", required=True)
+    ap.add_argument("--steps", type=float, nargs="+", default=[0.25, 0.5], help="z-steps (> 0)")
+    ap.add_argument("--out", default=None, help="folder for probe.json / probe.md")
+    ap.add_argument("--quiet", action="store_true")
+    a = ap.parse_args(argv)
+    if any(s <= 0 for s in a.steps):
+        ap.error(f"--steps must be > 0; got {a.steps}")
+    from jaxforce.xla_env import apply
+
+    apply()
+    import jax
+
+    from . import config as tconfig
+
+    cfg = tconfig.load(a.config)
+    jax.config.update("jax_enable_x64", cfg.dtype == "float64")
+    res = probe(cfg, tuple(a.steps), progress=not a.quiet)
+    md = table(res)
+    print(md)
+    if a.out:
+        from jaxforce.io import atomic_write_text
+
+        out = Path(a.out)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / "probe.json", json.dumps(res, indent=2))
+        atomic_write_text(out / "probe.md", f"# Landscape probe: {cfg.name}\n\n`python -m tuning.probe --config "
+                                            f"{a.config} --steps {' '.join(f'{s:g}' for s in a.steps)}`\n\n{md}\n")
+        print(f"wrote {out / 'probe.json'} and probe.md")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
