@@ -357,6 +357,9 @@ def simulate(
     Raises:
       ParameterError: bad step count, or gains that fail the stability test.
     """
+    from .xla_env import warn_if_slow_cpu_loops
+
+    warn_if_slow_cpu_loops()
     if n_steps is None:
         n_steps = n_steps_for(5.0 if duration is None else duration, world)
     check_int("simulate", "n_steps", n_steps, 1, 10**8)

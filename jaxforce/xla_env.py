@@ -38,6 +38,41 @@ def xla_flags(fast: bool = True, n_devices: int = 1, base: str | None = None) ->
     return " ".join(keep)
 
 
+class SlowCPULoopWarning(UserWarning):
+    """The CPU backend runs without :data:`FAST_CPU_FLAGS`: scalar closed loops are ~5x slower."""
+
+
+_warned = False
+
+
+def warn_if_slow_cpu_loops() -> None:
+    """Warn once per process if JAX runs on the CPU without the fast-loop flag.
+
+    Called by :func:`jaxforce.simulate`, so that a user script that forgot
+    :func:`apply` learns why a single run takes ~50 ms instead of ~10 ms.
+    ``JAXFORCE_FAST_CPU_LOOPS=0`` (a deliberate opt-out) silences it.
+    """
+    global _warned
+    if _warned:
+        return
+    _warned = True
+    if os.environ.get("JAXFORCE_FAST_CPU_LOOPS", "1") == "0":
+        return
+    if "xla_cpu_small_while_loop_byte_threshold" in os.environ.get("XLA_FLAGS", ""):
+        return
+    import jax
+
+    if jax.default_backend() != "cpu":
+        return
+    import warnings
+
+    warnings.warn(
+        "jaxforce: JAX's CPU backend started without the fast-loop XLA flag, so a closed-loop "
+        "simulation runs ~5x slower. Call jaxforce.xla_env.apply() before the first JAX computation, "
+        f"or export XLA_FLAGS={FAST_CPU_FLAGS} (JAXFORCE_FAST_CPU_LOOPS=0 silences this warning).",
+        SlowCPULoopWarning, stacklevel=3)
+
+
 def backend_started() -> bool:
     """Whether JAX's backends already exist in this process (then flags come too late)."""
     import sys

@@ -288,3 +288,28 @@ def test_rk4_matches_tight_reference_integration_with_replayed_inputs():
         F_ref.append(float(jf.contact_force(y[0], y[1], mem)))
     err = np.max(np.abs(np.asarray(r.traj.F) - np.array(F_ref)))
     assert err < 2e-7, err
+
+
+def test_missing_fast_loop_flag_warns_once(tmp_path):
+    """A script that forgets jaxforce.xla_env.apply() is told why its CPU runs are slow (once)."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import warnings, jaxforce as jf\n"
+        "c = jf.controller('proposed')\n"
+        "with warnings.catch_warnings(record=True) as w:\n"
+        "    warnings.simplefilter('always')\n"
+        "    for _ in range(2):\n"
+        "        jf.simulate(c, c.default_params(), jf.world('ideal'), jf.sinusoid(1.0), n_steps=5)\n"
+        "print(sum(issubclass(x.category, jf.xla_env.SlowCPULoopWarning) for x in w))\n"
+    )
+    base = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAXFORCE_FAST_CPU_LOOPS")}
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    base["PYTHONPATH"] = root + os.pathsep + base.get("PYTHONPATH", "")
+    run = lambda env, prefix="": subprocess.run([sys.executable, "-c", prefix + code], env=env, capture_output=True,
+                                                text=True, check=True).stdout.split()[-1]
+    assert run(base) == "1"
+    assert run(base, "import jaxforce.xla_env as e; e.apply()\n") == "0"
+    assert run({**base, "JAXFORCE_FAST_CPU_LOOPS": "0"}) == "0"

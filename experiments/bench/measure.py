@@ -443,6 +443,7 @@ def run_group(group: str, cfg: dict, *, fast: bool = True, n_devices: int = 1, t
 
     env = dict(os.environ)
     env["XLA_FLAGS"] = xla_flags(fast=fast, n_devices=n_devices)
+    env["JAXFORCE_FAST_CPU_LOOPS"] = "1" if fast else "0"  # the default-flags group is deliberate: no warning
     env.setdefault("PYTHONHASHSEED", "0")
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
