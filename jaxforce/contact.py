@@ -42,7 +42,7 @@ def _pow(x: Array, p) -> Array:
         for _ in range(whole):
             out = x if out is None else out * x
         return out
-    # exp(p log x) rather than x**p: XLA:CPU's general power costs ~2x its exp
+    # exp(p log x) rather than x**p: XLA:CPU's general power costs ~1.6x its exp
     # and log together (it handles negative bases and integer exponents that
     # cannot occur here: x > 0). Relative difference ~|p log x| ulp (~1e-15).
     return jnp.exp(p * jnp.log(x))

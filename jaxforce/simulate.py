@@ -34,6 +34,7 @@ from .reference import Reference, evaluate
 from .sensors import amplifier_update, measure_force, measure_position
 from .validation import ParameterError, check_int, check_range
 from .world import World
+from .xla_env import warn_if_slow_cpu_loops
 
 OK, NONFINITE, BOUND = 0, 1, 2
 STATUS_NAMES = {OK: "ok", NONFINITE: "non-finite state", BOUND: "force above force_limit"}
@@ -357,8 +358,6 @@ def simulate(
     Raises:
       ParameterError: bad step count, or gains that fail the stability test.
     """
-    from .xla_env import warn_if_slow_cpu_loops
-
     warn_if_slow_cpu_loops()
     if n_steps is None:
         n_steps = n_steps_for(5.0 if duration is None else duration, world)

@@ -18,7 +18,13 @@ from __future__ import annotations
 import os
 
 SMALL_LOOP_BYTES = 262144
-FAST_CPU_FLAGS = f"--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold={SMALL_LOOP_BYTES}"
+_SMALL_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
+FAST_CPU_FLAGS = f"--xla_backend_extra_options={_SMALL_LOOP_OPTION}={SMALL_LOOP_BYTES}"
+
+
+def _opted_out() -> bool:
+    """``JAXFORCE_FAST_CPU_LOOPS=0``: the user does not want the fast-loop flag (nor to hear about it)."""
+    return os.environ.get("JAXFORCE_FAST_CPU_LOOPS", "1") == "0"
 
 
 def xla_flags(fast: bool = True, n_devices: int = 1, base: str | None = None) -> str:
@@ -56,9 +62,7 @@ def warn_if_slow_cpu_loops() -> None:
     if _warned:
         return
     _warned = True
-    if os.environ.get("JAXFORCE_FAST_CPU_LOOPS", "1") == "0":
-        return
-    if "xla_cpu_small_while_loop_byte_threshold" in os.environ.get("XLA_FLAGS", ""):
+    if _opted_out() or _SMALL_LOOP_OPTION in os.environ.get("XLA_FLAGS", ""):
         return
     import jax
 
@@ -89,7 +93,7 @@ def apply(fast: bool = True, n_devices: int = 1) -> bool:
     """
     if backend_started():
         return False
-    fast = fast and os.environ.get("JAXFORCE_FAST_CPU_LOOPS", "1") != "0"
+    fast = fast and not _opted_out()
     base = os.environ.get("XLA_FLAGS", "")
     if n_devices <= 1:
         held = [f for f in base.split() if f.startswith("--xla_force_host_platform_device_count=")]

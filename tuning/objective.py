@@ -234,8 +234,6 @@ class Objective:
             per = self.one(params, s)
             return self.scenario_loss(per.J), per
 
-        if dz is None:
-            dz = jax.tree_util.tree_map(lambda v: jnp.zeros((sc.size,) + jnp.shape(v), jnp.result_type(v)), z)
         (Ji, per), gi = jax.vmap(jax.value_and_grad(one_loss, has_aux=True), in_axes=(None, 0, 0))(z, dz, sc)
         loss, w = jax.value_and_grad(self.aggregate)(Ji)
         norms = jnp.sqrt(sum(jnp.sum(jnp.square(v).reshape(v.shape[0], -1), axis=1) for v in gi.values()))

@@ -110,6 +110,9 @@ class Tuner:
         self.batch_size = train.size if cfg.batch_size in (0, None) or cfg.batch_size >= train.size else cfg.batch_size
         self.n_traces = 0
         self.fault_steps = set(cfg.inject_nan_at)  # fault injection: steps whose loss becomes NaN
+        # Offsets are passed at every step whenever smoothing is configured (zeros at sigma = 0), so
+        # the step never retraces; without smoothing none are drawn.
+        self.smooth = cfg.smoothing_start > 0 or cfg.smoothing_end > 0
         opt = self.opt
 
         def step(z, opt_state, sc, boundary, poison, step_scale, dz):
@@ -161,9 +164,7 @@ class Tuner:
         sigma = smoothing_at(self.cfg, it)
         # Smoothing offsets from a key of their own (fold_in), so that runs without smoothing keep
         # exactly the scenario and noise draws they had before smoothing existed.
-        # (Offsets are passed whenever smoothing is configured, zeros at sigma = 0, so the step never retraces.)
-        smooth = self.cfg.smoothing_start > 0 or self.cfg.smoothing_end > 0
-        dz = smoothing_offsets(jax.random.fold_in(sub, 7), st.z, sc.size, sigma) if smooth else None
+        dz = smoothing_offsets(jax.random.fold_in(sub, 7), st.z, sc.size, sigma) if self.smooth else None
         poison = math.nan if it in self.fault_steps else 0.0
         dtype = jnp.result_type(float)
         t0 = time.perf_counter()

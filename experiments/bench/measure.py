@@ -49,22 +49,23 @@ def stats(ts: list[float]) -> dict:
     return {"median_ms": statistics.median(ms), "min_ms": min(ms), "max_ms": max(ms), "n": len(ms)}
 
 
-def rss_mb() -> float:
-    """Current resident set size, MiB."""
+def _proc_status_mb(field: str) -> float:
+    """A ``kB`` field of ``/proc/self/status`` (Linux), MiB; NaN if the field is missing."""
     with open("/proc/self/status") as f:
         for line in f:
-            if line.startswith("VmRSS:"):
+            if line.startswith(field + ":"):
                 return int(line.split()[1]) / 1024
     return float("nan")  # pragma: no cover
+
+
+def rss_mb() -> float:
+    """Current resident set size, MiB."""
+    return _proc_status_mb("VmRSS")
 
 
 def peak_rss_mb() -> float:
     """Peak resident set size since the last :func:`reset_peak_rss`, MiB."""
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024
-    return float("nan")  # pragma: no cover
+    return _proc_status_mb("VmHWM")
 
 
 def reset_peak_rss() -> None:
