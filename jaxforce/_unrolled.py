@@ -1,11 +1,13 @@
-"""Sums over short trailing axes written as explicit additions.
+"""Ways of writing the loop so that XLA:CPU fuses it well; same values, less work.
 
-XLA:CPU hands a batched reduction (``jnp.sum``, a vector ``@``) to a library
+Sums over short trailing axes written as explicit additions: XLA:CPU hands a batched reduction (``jnp.sum``, a vector ``@``) to a library
 kernel (YNNPACK) that costs several times the plain elementwise loop when the
 reduced axis is short (3 RBF coordinates, 28 RBF weights) and the batch is
 large: in a vmapped sweep it was ~40 % of the controller's time
 (docs/performance.md). Written as a chain of additions over slices, the sum
 fuses into the surrounding elementwise kernel instead.
+
+:func:`computed_once`: a value that many kernels need, computed once.
 """
 
 from __future__ import annotations
@@ -42,3 +44,22 @@ def _sum_last_jvp(primals, tangents):
 def dot_last(a: Array, b: Array) -> Array:
     """``(a * b).sum(-1)`` with :func:`sum_last`: an inner product over a short trailing axis."""
     return sum_last(a * b)
+
+
+def computed_once(pred: Array) -> Array:
+    """``pred`` (boolean), marked so that XLA:CPU computes it in one kernel and stores it.
+
+    XLA:CPU has no multi-output fusion: every output of a step is its own
+    kernel, and a cheap value that several outputs need is recomputed inside
+    each of them, together with everything it depends on. The simulation's
+    per-run "keep this step" predicate depends on every new state value (it
+    tests them for finiteness), so each of the ~20 carried outputs, and each
+    of the 28 RBF weights, recomputed the whole controller step to get it.
+    XLA does not duplicate operations it classes as expensive, such as
+    ``sqrt``, into several consumers; passing the predicate through one (exact:
+    ``sqrt(0) = 0``, ``sqrt(1) = 1``) makes it a stored value. A hint about
+    speed only: the result is ``pred`` whatever the compiler does with it.
+    Same-process A/B: 1.14x less CPU time per batched run-step.
+    """
+    f = jax.lax.stop_gradient(pred.astype(jnp.result_type(float)))
+    return jnp.sqrt(f) > 0.5

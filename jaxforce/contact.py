@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from ._fastmath import pow_positive
 from ._pytree import pytree
 from .validation import ParameterError, check_range
 
@@ -42,10 +43,10 @@ def _pow(x: Array, p) -> Array:
         for _ in range(whole):
             out = x if out is None else out * x
         return out
-    # exp(p log x) rather than x**p: XLA:CPU's general power costs ~1.6x its exp
-    # and log together (it handles negative bases and integer exponents that
-    # cannot occur here: x > 0). Relative difference ~|p log x| ulp (~1e-15).
-    return jnp.exp(p * jnp.log(x))
+    # exp(p log x) with a vectorisable float64 log (see jaxforce._fastmath): XLA's
+    # general power handles cases that cannot occur here (x > 0), and its float64
+    # log is a scalar library call. Relative difference ~|p log x| ulp (~1e-15).
+    return pow_positive(x, p)
 
 
 def static_exponent(nu) -> float | None:

@@ -196,8 +196,25 @@ def step(s: PlantState, u_drive: Array, h: Array, p: Plant, mem: Membrane) -> Pl
 
     RK4 on ``(x, v, z_bw)``; with LuGre friction the bristle state is frozen
     during the RK4 stages and then advanced exactly with the mean velocity.
+
+    The three integrated components travel through the stages as one stacked
+    array of shape ``(3,)`` (``(N, 3)`` under ``vmap``), not as three arrays.
+    Same arithmetic, results equal to an ulp or so, but XLA:CPU has no
+    multi-output fusion: with three separate outputs per stage it fuses each
+    output on its own and recomputes the cheap part of every earlier stage
+    inside each later kernel (~860 elementwise operations per substep instead
+    of ~430). Stacked, every stage is one kernel that writes its derivative
+    once. Measured (same-process A/B, ``python -m experiments.bench.ablate``):
+    1.2-1.3x faster batched runs, 1.7x on the substep alone.
     """
-    new = rk4(lambda y: derivative(y, u_drive, p, mem), s, h)
+    z_lg = s.z_lg
+
+    def f(y):
+        d = derivative(PlantState(y[0], y[1], y[2], z_lg), u_drive, p, mem)
+        return jnp.stack([d.x, d.v, d.z_bw])
+
+    y = rk4(f, jnp.stack([s.x, s.v, s.z_bw]), h)
+    new = PlantState(y[0], y[1], y[2], z_lg)
     if p.friction.model == "lugre":
         z = _lugre_update(s.z_lg, 0.5 * (s.v + new.v), h, p.friction)
         new = new._replace(z_lg=z)

@@ -27,6 +27,7 @@ import numpy as np
 from jax import Array
 
 from . import plant as plant_mod
+from ._unrolled import computed_once
 from .contact import contact_force, static_exponent
 from .controllers.base import Controller, Measurement, RefSample
 from .drive import drive_output
@@ -290,7 +291,7 @@ def _simulate(
             jnp.where(newly_bad, code, status.code).astype(jnp.int32),
             jnp.where(newly_bad, k, status.step).astype(jnp.int32),
         )
-        keep = live & ~newly_bad
+        keep = computed_once(live & ~newly_bad)  # needed by every carried output: compute it once
         sel = lambda new, old: jax.tree_util.tree_map(lambda a_, b_: jnp.where(keep, a_, b_), new, old)
         acc_new = _update_acc(acc, live, t, F_d - F_true, F_true, u, aux, u_n_star, options.effort_window)
         carry_new = (sel(ps_new, ps), sel(amp_new, amp), sel(cs_new, cs), sel(queue_new, queue), acc_new, status_new)

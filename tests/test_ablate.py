@@ -1,5 +1,6 @@
-"""The batched-run ablation (experiments/bench/ablate.py): runs end to end, and the previous RBF
-formulation (small reductions) gives the same results as the current one (explicit additions)."""
+"""The batched-run ablation (experiments/bench/ablate.py): runs end to end, and the previous
+formulations (RBF small reductions, plant state as three arrays, XLA's float64 log) give the same
+results as the current ones."""
 
 from __future__ import annotations
 
@@ -9,15 +10,19 @@ from experiments.bench import ablate
 
 
 def test_ablation_tiny_and_rbf_formulations_agree(tmp_path):
-    res = ablate.run(n=8, steps=200, repeats=1, swept_nu=True, variants=("base", "rbf_reductions", "no_friction"))
+    variants = ("base", *ablate.SAME_MODEL, "no_friction")
+    res = ablate.run(n=8, steps=200, repeats=1, swept_nu=True, variants=variants)
     rows = {r["variant"]: r for r in res["rows"]}
-    assert set(rows) == {"base", "rbf_reductions", "no_friction"}
+    assert set(rows) == set(variants)
     assert rows["base"]["share_of_base"] == 1.0
-    assert rows["rbf_reductions"]["max_rel_diff_sum_e2_vs_base"] <= 1e-12
+    for v in ablate.SAME_MODEL:
+        assert rows[v]["max_rel_diff_sum_e2_vs_base"] <= 1e-12, v
+    # the swept nu takes the general power, so the log variant is a different computation
+    assert rows["library_log"]["max_rel_diff_sum_e2_vs_base"] > 0.0
     # removing the friction changes the loop (once the tool moves): the check would see a wrong formulation
     assert rows["no_friction"]["max_rel_diff_sum_e2_vs_base"] > 1e-6
     md = ablate.markdown(res)
-    assert "previous RBF formulation" in md and md.count("\n| ") == 4
+    assert "previous RBF formulation" in md and md.count("\n| ") == len(variants) + 1
     assert all(r["cores_used"] > 0 for r in res["rows"])
 
 

@@ -9,9 +9,13 @@ variants are compiled in this one process and then timed interleaved, call
 by call, so that machine load affects them alike (the machine is noisy:
 separate processes differ by 10-20 %). Variants that remove a piece of the
 model give wrong results on purpose: only their times matter. The
-``rbf_reductions`` variant is the previous formulation of the RBF network
-(``jnp.sum`` over the 3 coordinates, ``w @ phi``), which must give the same
-sums as the current one (the script checks and prints it).
+``SAME_MODEL`` variants are previous formulations of the same model, which
+must give the same sums as the current one to rounding (the script checks
+and prints it): ``rbf_reductions`` (``jnp.sum`` over the 3 RBF coordinates,
+``w @ phi``), ``plant_unstacked`` (RK4 on the ``PlantState`` pytree, three
+arrays per stage) and ``library_log`` (the general power with XLA's float64
+``log``; differs from base only with ``--swept-nu``) and ``keep_recomputed``
+(no :func:`jaxforce._unrolled.computed_once` hint on the status predicate).
 """
 
 from __future__ import annotations
@@ -23,14 +27,17 @@ import sys
 import time
 from pathlib import Path
 
-VARIANTS = ("base", "rbf_reductions", "no_friction", "substeps_5", "no_rbf_features")
+VARIANTS = ("base", "rbf_reductions", "plant_unstacked", "library_log", "keep_recomputed", "no_friction", "substeps_5",
+            "no_rbf_features")
+# Previous formulations of the same model: their sums must agree with base (to rounding).
+SAME_MODEL = ("rbf_reductions", "plant_unstacked", "library_log", "keep_recomputed")
 
 
 def _patch(name: str):
     """Apply variant ``name``; returns the function that undoes it."""
     import jax.numpy as jnp
 
-    from jaxforce import plant
+    from jaxforce import contact, plant
     from jaxforce.controllers import learning
 
     sim = sys.modules["jaxforce.simulate"]
@@ -44,6 +51,22 @@ def _patch(name: str):
 
         learning.features, learning.dot_last = features, (lambda a, b: a @ b)
         return lambda: (setattr(learning, "features", f0), setattr(learning, "dot_last", d0))
+    if name == "plant_unstacked":
+        f0 = plant.step
+
+        def step(s, u_drive, h, p, mem):  # RK4 on the PlantState pytree: three arrays per stage
+            return plant.rk4(lambda y: plant.derivative(y, u_drive, p, mem), s, h)
+
+        plant.step = step
+        return lambda: setattr(plant, "step", f0)
+    if name == "library_log":
+        f0 = contact._pow
+        contact._pow = lambda x, p: f0(x, p) if isinstance(p, (int, float)) else jnp.exp(p * jnp.log(x))
+        return lambda: setattr(contact, "_pow", f0)
+    if name == "keep_recomputed":
+        f0 = sim.computed_once
+        sim.computed_once = lambda pred: pred
+        return lambda: setattr(sim, "computed_once", f0)
     if name == "no_friction":
         f0 = plant.friction_force
         plant.friction_force = lambda v, z, f: 0.0 * v
@@ -120,6 +143,9 @@ def run(n: int, steps: int, repeats: int, swept_nu: bool, variants=VARIANTS) -> 
 DESCR = {
     "base": "current loop (10 RK4 substeps)",
     "rbf_reductions": "previous RBF formulation (jnp.sum, w @ phi)",
+    "plant_unstacked": "previous plant formulation (x, v, z_bw as three arrays through RK4)",
+    "library_log": "previous general power (XLA's float64 log, a scalar library call)",
+    "keep_recomputed": "previous status select (the keep predicate recomputed in every output kernel)",
     "no_friction": "friction force removed (exp + tanh per RK4 stage)",
     "substeps_5": "5 instead of 10 RK4 substeps",
     "no_rbf_features": "RBF features replaced by a constant",

@@ -59,6 +59,7 @@ import numpy as np
 from jax import Array
 
 from .._pytree import pytree
+from ..contact import safe_pow
 from ..validation import ParameterError, _concrete, check_range
 from .base import ControlAux, Measurement, RefSample, make_aux
 from .signals import FilterParams, FrontState, front_init, front_update
@@ -126,9 +127,7 @@ def tde_stable(p: MFITSMCParams) -> bool:
 
 def sig(y: Array, a: Array) -> Array:
     """``|y|^a sign(y)``, with a zero (and finite gradient) at ``y = 0`` (double where)."""
-    ay = jnp.abs(y)
-    nz = ay > 0
-    return jnp.where(nz, jnp.power(jnp.where(nz, ay, 1.0), a), 0.0) * jnp.sign(y)
+    return safe_pow(jnp.abs(y), a) * jnp.sign(y)
 
 
 class MFITSMCState(NamedTuple):
