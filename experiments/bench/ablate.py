@@ -12,7 +12,8 @@ model give wrong results on purpose: only their times matter. The
 ``SAME_MODEL`` variants are previous formulations of the same model, which
 must give the same sums as the current one to rounding (the script checks
 and prints it): ``rbf_reductions`` (``jnp.sum`` over the 3 RBF coordinates,
-``w @ phi``), ``plant_unstacked`` (RK4 on the ``PlantState`` pytree, three
+``w @ phi``), ``rbf_strided_centres`` (the distance to the ``(n, 3)``
+centres as ``sum_last``, reading them in stride-3 columns), ``plant_unstacked`` (RK4 on the ``PlantState`` pytree, three
 arrays per stage) and ``library_log`` (the general power with XLA's float64
 ``log``; differs from base only with ``--swept-nu``) and ``keep_recomputed``
 (no :func:`jaxforce._unrolled.computed_once` hint on the status predicate).
@@ -27,10 +28,10 @@ import sys
 import time
 from pathlib import Path
 
-VARIANTS = ("base", "rbf_reductions", "plant_unstacked", "library_log", "keep_recomputed", "no_friction", "substeps_5",
-            "no_rbf_features")
+VARIANTS = ("base", "rbf_reductions", "rbf_strided_centres", "plant_unstacked", "library_log", "keep_recomputed",
+            "no_friction", "substeps_5", "no_rbf_features")
 # Previous formulations of the same model: their sums must agree with base (to rounding).
-SAME_MODEL = ("rbf_reductions", "plant_unstacked", "library_log", "keep_recomputed")
+SAME_MODEL = ("rbf_reductions", "rbf_strided_centres", "plant_unstacked", "library_log", "keep_recomputed")
 
 
 def _patch(name: str):
@@ -38,6 +39,7 @@ def _patch(name: str):
     import jax.numpy as jnp
 
     from jaxforce import contact, plant
+    from jaxforce._unrolled import sum_last
     from jaxforce.controllers import learning
 
     sim = sys.modules["jaxforce.simulate"]
@@ -51,6 +53,16 @@ def _patch(name: str):
 
         learning.features, learning.dot_last = features, (lambda a, b: a @ b)
         return lambda: (setattr(learning, "features", f0), setattr(learning, "dot_last", d0))
+    if name == "rbf_strided_centres":
+        f0 = learning.features
+
+        def features(p, chi):  # the distance over the (n, 3) centres (stride-3 columns), as sum_last
+            d2 = sum_last(jnp.square(chi / p.scale - p.centres))
+            phi = jnp.exp(-d2 / jnp.square(p.widths))
+            return jnp.concatenate([jnp.ones_like(phi[:1]), phi])
+
+        learning.features = features
+        return lambda: setattr(learning, "features", f0)
     if name == "plant_unstacked":
         f0 = plant.step
 
@@ -143,6 +155,7 @@ def run(n: int, steps: int, repeats: int, swept_nu: bool, variants=VARIANTS) -> 
 DESCR = {
     "base": "current loop (10 RK4 substeps)",
     "rbf_reductions": "previous RBF formulation (jnp.sum, w @ phi)",
+    "rbf_strided_centres": "previous RBF distance (centres read as stride-3 columns)",
     "plant_unstacked": "previous plant formulation (x, v, z_bw as three arrays through RK4)",
     "library_log": "previous general power (XLA's float64 log, a scalar library call)",
     "keep_recomputed": "previous status select (the keep predicate recomputed in every output kernel)",

@@ -15,7 +15,6 @@ import numpy as np
 from jax import Array
 
 from .._pytree import pytree
-from .._unrolled import sum_last
 from ..validation import ParameterError, check_range
 
 
@@ -66,7 +65,13 @@ class RBFParams:
 def features(p: RBFParams, chi: Array) -> Array:
     """``phi(chi) = [1, exp(-||chi/scale - mu_i||^2 / sigma_i^2)]``, shape ``(n + 1,)`` (eqs. 16-17)."""
     z = chi / p.scale
-    d2 = sum_last(jnp.square(z[..., None, :] - p.centres))
+    # ||z - mu_i||^2 as a chain over the 3 coordinates with the centres read one coordinate at a time
+    # (rows of the (3, n) transpose): batched, the (N, n) kernel then reads them contiguously, where
+    # columns of the (n, 3) array are stride-3 loads that XLA:CPU does not vectorise (1.6x slower).
+    ct = jnp.swapaxes(jnp.asarray(p.centres), -1, -2)
+    d2 = jnp.square(z[..., 0, None] - ct[..., 0, :])
+    for j in range(1, ct.shape[-2]):
+        d2 = d2 + jnp.square(z[..., j, None] - ct[..., j, :])
     phi = jnp.exp(-d2 / jnp.square(p.widths))
     return jnp.concatenate([jnp.ones_like(phi[:1]), phi])
 
