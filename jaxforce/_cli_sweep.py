@@ -14,6 +14,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 
@@ -44,7 +45,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--refuse-large", action="store_true", help="refuse a chunk that does not fit memory instead of shrinking it")
     p.add_argument("--dtype", choices=("float64", "float32"), default=None, help="default float64")
     p.add_argument("--host-devices", type=int, default=None, metavar="N",
-                   help="split the CPU into N XLA host devices (sets XLA_FLAGS before JAX starts)")
+                   help="split the CPU into N XLA host devices (sets XLA_FLAGS before JAX starts; "
+                        "default: one per usable core, unless XLA_FLAGS already sets a count)")
     p.add_argument("--distributed", action="store_true",
                    help="call jax.distributed.initialize() first (multi-host; see docs/sweeps.md)")
     p.add_argument("--coordinator", default=None, metavar="HOST:PORT",
@@ -82,11 +84,13 @@ def run(args: argparse.Namespace) -> int:
         from . import sweep_bench
 
         return sweep_bench.main(["--quick"] if args.bench_quick else [])
-    if args.host_devices:
-        from .xla_env import apply
+    from .xla_env import apply, usable_cores
 
-        if not apply(n_devices=args.host_devices):
-            print("jaxforce sweep: warning: JAX already started; --host-devices has no effect", file=sys.stderr)
+    n_dev = args.host_devices
+    if n_dev is None and "--xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+        n_dev = usable_cores()  # one host device per core: the work is split over all of them
+    if n_dev and n_dev > 1 and not apply(n_devices=n_dev) and args.host_devices:
+        print("jaxforce sweep: warning: JAX already started; --host-devices has no effect", file=sys.stderr)
     from . import sweep
 
     if args.list_params:

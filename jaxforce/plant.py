@@ -156,24 +156,30 @@ def nonlinear_force(s: PlantState, p: Plant) -> Array:
     return friction_force(s.v, s.z_lg, p.friction) + p.hysteresis.k_h * s.z_bw
 
 
-def acceleration(s: PlantState, u_drive: Array, p: Plant, mem: Membrane) -> Array:
-    """``x''``, m/s^2, from eq. 1 with the drive output ``u_drive`` (V, after ``q``)."""
-    F = contact_force(s.x, s.v, mem)
+def acceleration(s: PlantState, u_drive: Array, p: Plant, mem: Membrane, F: Array | None = None) -> Array:
+    """``x''``, m/s^2, from eq. 1 with the drive output ``u_drive`` (V, after ``q``).
+
+    ``F``: the contact force at ``s`` if the caller already has it (N); computed otherwise.
+    """
+    F = contact_force(s.x, s.v, mem) if F is None else F
     return (p.b * u_drive - F - p.c * s.v - p.k * s.x - nonlinear_force(s, p)) / p.m
 
 
-def derivative(s: PlantState, u_drive: Array, p: Plant, mem: Membrane) -> PlantState:
-    """Time derivative of the state; the LuGre bristle state is integrated separately."""
+def derivative(s: PlantState, u_drive: Array, p: Plant, mem: Membrane, F: Array | None = None) -> PlantState:
+    """Time derivative of the state; the LuGre bristle state is integrated separately.
+
+    ``F``: the contact force at ``s`` if known (see :func:`acceleration`).
+    """
     bw = p.hysteresis
     dz_bw = bw.A * s.v - bw.beta * jnp.abs(s.v) * s.z_bw - bw.gamma * s.v * jnp.abs(s.z_bw)
-    a = acceleration(s, u_drive, p, mem)
+    a = acceleration(s, u_drive, p, mem, F)
     return PlantState(s.v, a, dz_bw, jnp.zeros_like(s.z_lg))
 
 
-def rk4(f, y, h):
-    """One classical Runge-Kutta step of ``y' = f(y)`` over pytrees."""
+def rk4(f, y, h, k1=None):
+    """One classical Runge-Kutta step of ``y' = f(y)`` over pytrees (``k1 = f(y)`` if given)."""
     tm = jax.tree_util.tree_map
-    k1 = f(y)
+    k1 = f(y) if k1 is None else k1
     k2 = f(tm(lambda a, b: a + 0.5 * h * b, y, k1))
     k3 = f(tm(lambda a, b: a + 0.5 * h * b, y, k2))
     k4 = f(tm(lambda a, b: a + h * b, y, k3))
@@ -191,11 +197,18 @@ def _lugre_update(z: Array, v: Array, h: Array, f: Friction) -> Array:
     return z * decay + z_ss * (1.0 - decay)
 
 
-def step(s: PlantState, u_drive: Array, h: Array, p: Plant, mem: Membrane) -> PlantState:
+def step(s: PlantState, u_drive: Array, h: Array, p: Plant, mem: Membrane, F0: Array | None = None) -> PlantState:
     """Advance the plant by ``h`` seconds with the drive output held (zero-order hold).
 
     RK4 on ``(x, v, z_bw)``; with LuGre friction the bristle state is frozen
     during the RK4 stages and then advanced exactly with the mean velocity.
+
+    ``F0``: the contact force at ``s`` (N), if the caller has it: the first
+    RK4 stage then uses it instead of evaluating eq. 2 again. The simulation
+    loop evaluates the force at the end of every substep anyway (for the
+    sensor's amplifier), which is the next substep's first stage: passing it
+    on saves one of five Hunt-Crossley evaluations per substep (the general
+    power ``x**nu`` is the costliest operation of a swept-``nu`` sweep).
 
     The three integrated components travel through the stages as one stacked
     array of shape ``(3,)`` (``(N, 3)`` under ``vmap``), not as three arrays.
@@ -209,11 +222,12 @@ def step(s: PlantState, u_drive: Array, h: Array, p: Plant, mem: Membrane) -> Pl
     """
     z_lg = s.z_lg
 
-    def f(y):
-        d = derivative(PlantState(y[0], y[1], y[2], z_lg), u_drive, p, mem)
+    def f(y, F=None):
+        d = derivative(PlantState(y[0], y[1], y[2], z_lg), u_drive, p, mem, F)
         return jnp.stack([d.x, d.v, d.z_bw])
 
-    y = rk4(f, jnp.stack([s.x, s.v, s.z_bw]), h)
+    y0 = jnp.stack([s.x, s.v, s.z_bw])
+    y = rk4(f, y0, h, None if F0 is None else f(y0, F0))
     new = PlantState(y[0], y[1], y[2], z_lg)
     if p.friction.model == "lugre":
         z = _lugre_update(s.z_lg, 0.5 * (s.v + new.v), h, p.friction)

@@ -213,15 +213,19 @@ class Period(NamedTuple):
     amp: Array  # amplifier output at the end of the period, N
     ctrl_state: Any
     queue: Array  # delay line
+    F: Array  # contact force at the end of the period, N
 
 
 def control_period(controller, params, world: World, mem, ps, amp, cs, queue, ref: RefSample, noise_k,
-                   unroll_substeps: int = 1) -> Period:
+                   unroll_substeps: int = 1, F0: Array | None = None) -> Period:
     """One control period ``[t_k, t_k + Ts)``: sample, control, delay, drive, RK4 substeps.
 
     The single definition of the sampled loop, used by :func:`simulate` and by
     the linearisation in :mod:`jaxforce.stability`. ``mem`` is passed
-    separately so the caller may give the exponent as structure.
+    separately so the caller may give the exponent as structure. ``F0``: the
+    contact force at ``ps`` if the caller has it (N). The force at the end of
+    each substep (which the amplifier needs) is handed to the next substep's
+    first RK4 stage, so eq. 2 is evaluated four times per substep, not five.
     """
     p, sens = world.plant, world.sensors
     h = world.Ts / world.substeps
@@ -234,16 +238,18 @@ def control_period(controller, params, world: World, mem, ps, amp, cs, queue, re
     u_drv = drive_output(u_app, p.drive)
 
     def substep(_, y):
-        ps_i, amp_i = y
-        ps_i = plant_mod.step(ps_i, u_drv, h, p, mem)
+        ps_i, amp_i, F_i = y
+        ps_i = plant_mod.step(ps_i, u_drv, h, p, mem, F_i)
+        F_i = contact_force(ps_i.x, ps_i.v, mem)
         if sens.amp_filter:
-            amp_i = amplifier_update(amp_i, contact_force(ps_i.x, ps_i.v, mem), h, sens)
-        return ps_i, amp_i
+            amp_i = amplifier_update(amp_i, F_i, h, sens)
+        return ps_i, amp_i, F_i
 
-    ps_new, amp_new = jax.lax.fori_loop(0, world.substeps, substep, (ps, amp), unroll=unroll_substeps)
+    F0 = contact_force(ps.x, ps.v, mem) if F0 is None else F0
+    ps_new, amp_new, F_new = jax.lax.fori_loop(0, world.substeps, substep, (ps, amp, F0), unroll=unroll_substeps)
     if not sens.amp_filter:
-        amp_new = contact_force(ps_new.x, ps_new.v, mem)
-    return Period(meas, u, u_app, u_drv, aux, ps_new, amp_new, cs_new, queue_new)
+        amp_new = F_new
+    return Period(meas, u, u_app, u_drv, aux, ps_new, amp_new, cs_new, queue_new, F_new)
 
 
 @jax.jit(static_argnames=("controller", "n_steps", "options", "nu_static"))
@@ -274,14 +280,14 @@ def _simulate(
         F_true = contact_force(ps.x, ps.v, mem) if sens.amp_filter else amp
         F_d, dF_d = evaluate(reference, t)
         per = control_period(controller, params, world, mem, ps, amp, cs, queue, RefSample(F_d, dF_d), noise_k,
-                             options.unroll_substeps)
+                             options.unroll_substeps, F_true)
         meas, u, u_app, aux = per.meas, per.u, per.u_applied, per.aux
         ps_new, amp_new, cs_new, queue_new = per.plant_state, per.amp, per.ctrl_state, per.queue
         # Ideal nonlinear input of eq. 12 from the true state: b u_n* = m x'' + c x' + k x + f_n, which
         # by eq. 1 (with the drive output held over the period) is b q(u) - F: no second evaluation
         # of the friction law is needed.
         u_n_star = per.u_drive - F_true / p.b
-        F_new = contact_force(ps_new.x, ps_new.v, mem) if sens.amp_filter else amp_new
+        F_new = per.F
 
         live = status.code == OK
         finite = _finite((ps_new, u, cs_new))

@@ -3,11 +3,12 @@
 A sweep evaluates one or several controllers at every point of a *design*
 (a table of parameter values addressed by path, e.g. ``membrane.nu`` or
 ``params.b_hat``). The work is split into chunks of a fixed size, so memory
-stays bounded whatever the sweep size; each chunk is one ``jit(vmap(...))``
-call of :func:`jaxforce.simulate` with ``SimOptions(record=False)`` (running
-sums only) and :func:`jaxforce.from_accumulators`, sharded along the batch axis
-over all ``jax.devices()`` with a :class:`jax.sharding.NamedSharding` over a
-1-D mesh (the chunk is padded to a multiple of the device count). The same
+stays bounded whatever the sweep size; each chunk is one jitted call of
+:func:`jaxforce.simulate` with ``SimOptions(record=False)`` (running sums only)
+and :func:`jaxforce.from_accumulators`, vmapped, and split along the batch axis
+over all ``jax.devices()`` with ``jax.shard_map`` over a 1-D mesh (the chunk is
+padded to a multiple of the device count; on CPU each device runs its share
+as ``lax.map`` over vmapped groups of :data:`CPU_MAP_BATCH` points). The same
 code runs multi-host after ``jax.distributed.initialize()``: every process
 builds the same design, feeds its addressable shards and gathers the results;
 process 0 writes the files.
@@ -812,6 +813,37 @@ def _full_dict(obj: Any) -> Any:
     return to_dict(obj)
 
 
+# On CPU each device's share of a chunk runs as a sequence of vmapped groups of this many points
+# (``lax.map(..., batch_size=CPU_MAP_BATCH)``): a group's whole simulation is small enough for
+# XLA:CPU to compile its time loop into one kernel (see ``jaxforce.xla_env``), which removes the
+# ~70 small per-step kernels a plain vmap of 512 points dispatches. Same-process A/B on 2 cores,
+# 4096 points of 5 s runs, float64: 1.2x with nu fixed, 1.05-1.1x with a swept nu; groups of 16 or
+# 48 were slower (docs/sweeps.md). Other platforms (GPU), and a CPU with fewer devices than cores,
+# vmap the whole share (:func:`_map_batch`).
+CPU_MAP_BATCH = 32
+
+
+def _map_batch(jax) -> int:
+    """:data:`CPU_MAP_BATCH` on CPU with at least one device per usable core, else 0 (plain vmap).
+
+    With fewer CPU devices than cores, XLA spreads a vmapped chunk's large kernels over the
+    idle cores, which one-kernel groups cannot do.
+    """
+    from .xla_env import usable_cores
+
+    cpu = jax.devices()[0].platform == "cpu"
+    return CPU_MAP_BATCH if cpu and len(jax.local_devices()) >= usable_cores() else 0
+
+
+def _local_chunk(point, map_batch: int):
+    """Each device's part of a chunk: ``vmap(point)``, or ``lax.map`` over vmapped groups of ``map_batch``."""
+    import jax
+
+    if not map_batch:
+        return jax.vmap(point)
+    return lambda rows, seeds: jax.lax.map(lambda a: point(*a), (rows, seeds), batch_size=map_batch)
+
+
 class _ChunkRunner:
     """The compiled, sharded chunk function for one controller."""
 
@@ -836,8 +868,12 @@ class _ChunkRunner:
         self.rows_sharding = NamedSharding(self.mesh, PartitionSpec("batch", None))
         self.seed_sharding = NamedSharding(self.mesh, PartitionSpec("batch"))
         self.dtype = np.float64 if p.config.dtype == "float64" else np.float32
+        self.map_batch = _map_batch(jax)
+        local = _local_chunk(point, self.map_batch)
+        spec_rows, spec_pts = PartitionSpec("batch", None), PartitionSpec("batch")
         fn = jax.jit(
-            jax.vmap(point), in_shardings=(self.rows_sharding, self.seed_sharding), out_shardings=self.seed_sharding
+            jax.shard_map(local, mesh=self.mesh, in_specs=(spec_rows, spec_pts), out_specs=spec_pts, check_vma=False),
+            in_shardings=(self.rows_sharding, self.seed_sharding), out_shardings=self.seed_sharding,
         )
         B, D = p.chunk_size, len(targets)
         t0 = time.perf_counter()

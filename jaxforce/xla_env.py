@@ -22,6 +22,14 @@ _SMALL_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
 FAST_CPU_FLAGS = f"--xla_backend_extra_options={_SMALL_LOOP_OPTION}={SMALL_LOOP_BYTES}"
 
 
+def usable_cores() -> int:
+    """CPU cores this process may run on (its affinity mask; ``os.cpu_count()`` where there is none)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - platforms without affinity masks
+        return os.cpu_count() or 1
+
+
 def _opted_out() -> bool:
     """``JAXFORCE_FAST_CPU_LOOPS=0``: the user does not want the fast-loop flag (nor to hear about it)."""
     return os.environ.get("JAXFORCE_FAST_CPU_LOOPS", "1") == "0"

@@ -16,7 +16,9 @@ and prints it): ``rbf_reductions`` (``jnp.sum`` over the 3 RBF coordinates,
 centres as ``sum_last``, reading them in stride-3 columns), ``plant_unstacked`` (RK4 on the ``PlantState`` pytree, three
 arrays per stage) and ``library_log`` (the general power with XLA's float64
 ``log``; differs from base only with ``--swept-nu``) and ``keep_recomputed``
-(no :func:`jaxforce._unrolled.computed_once` hint on the status predicate).
+(no :func:`jaxforce._unrolled.computed_once` hint on the status predicate) and ``contact_recomputed``
+(each substep's first RK4 stage evaluates the contact force again instead of taking the one the
+previous substep computed for the amplifier: five Hunt-Crossley evaluations per substep, not four).
 """
 
 from __future__ import annotations
@@ -29,9 +31,10 @@ import time
 from pathlib import Path
 
 VARIANTS = ("base", "rbf_reductions", "rbf_strided_centres", "plant_unstacked", "library_log", "keep_recomputed",
-            "no_friction", "substeps_5", "no_rbf_features")
+            "contact_recomputed", "no_friction", "substeps_5", "no_rbf_features")
 # Previous formulations of the same model: their sums must agree with base (to rounding).
-SAME_MODEL = ("rbf_reductions", "rbf_strided_centres", "plant_unstacked", "library_log", "keep_recomputed")
+SAME_MODEL = ("rbf_reductions", "rbf_strided_centres", "plant_unstacked", "library_log", "keep_recomputed",
+              "contact_recomputed")
 
 
 def _patch(name: str):
@@ -66,7 +69,7 @@ def _patch(name: str):
     if name == "plant_unstacked":
         f0 = plant.step
 
-        def step(s, u_drive, h, p, mem):  # RK4 on the PlantState pytree: three arrays per stage
+        def step(s, u_drive, h, p, mem, F0=None):  # RK4 on the PlantState pytree: three arrays per stage
             return plant.rk4(lambda y: plant.derivative(y, u_drive, p, mem), s, h)
 
         plant.step = step
@@ -79,6 +82,10 @@ def _patch(name: str):
         f0 = sim.computed_once
         sim.computed_once = lambda pred: pred
         return lambda: setattr(sim, "computed_once", f0)
+    if name == "contact_recomputed":
+        f0 = plant.step
+        plant.step = lambda s, u_drive, h, p, mem, F0=None: f0(s, u_drive, h, p, mem)
+        return lambda: setattr(plant, "step", f0)
     if name == "no_friction":
         f0 = plant.friction_force
         plant.friction_force = lambda v, z, f: 0.0 * v
@@ -159,6 +166,7 @@ DESCR = {
     "plant_unstacked": "previous plant formulation (x, v, z_bw as three arrays through RK4)",
     "library_log": "previous general power (XLA's float64 log, a scalar library call)",
     "keep_recomputed": "previous status select (the keep predicate recomputed in every output kernel)",
+    "contact_recomputed": "previous substep (contact force evaluated again in the first RK4 stage: 5 per substep)",
     "no_friction": "friction force removed (exp + tanh per RK4 stage)",
     "substeps_5": "5 instead of 10 RK4 substeps",
     "no_rbf_features": "RBF features replaced by a constant",
