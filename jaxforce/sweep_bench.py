@@ -8,7 +8,10 @@ only; compile excluded), peak RSS.
 
 1. *targets*: a 4096-point Latin-hypercube sweep (membrane ``lam``, ``nu``,
    nominal ``b_hat``) of 5 s runs of the proposed controller, float64 and
-   float32, on the host devices given (default 2), plus float64 on 1 device;
+   float32, on the host devices given (default 2), plus float64 on 1 device,
+   and the same with ``nu = 1.5`` fixed (``a_hc`` swept instead); each
+   configuration ``--repeats`` times (default 3), interleaved round-robin so
+   that machine load affects them alike, reporting the median run;
 2. *scaling*: N = 1, 4, 16, ..., 16384 at float64: time and peak RSS, which
    must stay flat once N exceeds the chunk size.
 
@@ -98,6 +101,19 @@ def _spawn(n: int, dtype: str, devices: int, duration: float, chunk: int, contro
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def _median_run(runs: list[dict]) -> dict:
+    """The run with the median throughput (all its fields), plus every run's throughput."""
+    good = [r for r in runs if "sims_per_s" in r]
+    if not good:
+        return runs[-1]
+    good.sort(key=lambda r: r["sims_per_s"])
+    med = dict(good[(len(good) - 1) // 2])
+    rates = [r["sims_per_s"] for r in runs if "sims_per_s" in r]
+    med.update(sims_per_s_runs=rates, sims_per_s_min=min(rates), sims_per_s_max=max(rates),
+               n_runs=len(runs), n_failed_runs=len(runs) - len(good))
+    return med
+
+
 def _machine() -> dict:
     info = {"platform": platform.platform(), "python": sys.version.split()[0], "cpu_count": os.cpu_count()}
     try:
@@ -142,6 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fixed-nu", action="store_true", help="worker: sweep a_hc instead of nu (nu = 1.5 fixed)")
     ap.add_argument("--quick", action="store_true", help="1 s runs and N up to 1024 (a smoke test of the benchmark)")
     ap.add_argument("--sizes", default=None, help="comma-separated N for the scaling table")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="runs of each target configuration, interleaved round-robin; the median is reported")
     ap.add_argument("--skip-targets", action="store_true")
     ap.add_argument("--skip-scaling", action="store_true")
     ap.add_argument("--out", default="runs/sweep_bench")
@@ -150,25 +168,38 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(_worker(a)))
         return 0
     dur = 1.0 if a.quick else a.duration
-    n_target = 1024 if a.quick else a.n
+    n_target = min(a.n, 1024) if a.quick else a.n
     sizes = [int(s) for s in a.sizes.split(",")] if a.sizes else (
         [1, 16, 256, 1024] if a.quick else [1, 4, 16, 64, 256, 1024, 4096, 16384]
     )
     report = {"machine": _machine(), "targets": [], "scaling": []}
     print(f"machine: {report['machine']}")
     if not a.skip_targets:
-        print(f"\ntargets: {n_target} points of {dur:g} s runs ({a.controller}), chunk {a.chunk_size}")
-        print(HEADER)
-        print("design: lam, nu, b_nominal (a swept nu makes x**nu a general power: ~1.7x the CPU of nu = 1.5)")
-        for dtype, dev, fixed in (
+        if a.repeats < 1:
+            ap.error(f"--repeats must be >= 1; got {a.repeats}")
+        configs = (
             ("float64", a.host_devices, False), ("float32", a.host_devices, False), ("float64", 1, False),
             ("float64", a.host_devices, True), ("float32", a.host_devices, True),
-        ):
-            if fixed and dtype == "float64":
-                print("design: lam, a_hc, b_nominal (nu = 1.5 fixed)")
-            r = _spawn(n_target, dtype, dev, dur, a.chunk_size, a.controller, fixed)
-            report["targets"].append(r)
-            print(_row(r), flush=True)
+        )
+        print(f"\ntargets: {n_target} points of {dur:g} s runs ({a.controller}), chunk {a.chunk_size}, "
+              f"{a.repeats} interleaved round(s)")
+        runs = [[] for _ in configs]
+        for k in range(a.repeats):
+            print(f"round {k + 1}\n{HEADER}")
+            for i, (dtype, dev, fixed) in enumerate(configs):
+                r = _spawn(n_target, dtype, dev, dur, a.chunk_size, a.controller, fixed)
+                runs[i].append(r)
+                print(_row(r) + ("  (nu = 1.5 fixed)" if fixed else "  (nu swept)"), flush=True)
+        print(f"\nmedian over {a.repeats} round(s)\n{HEADER}")
+        for i, (dtype, dev, fixed) in enumerate(configs):
+            report["targets"].append(_median_run(runs[i]))
+            print(_row(report["targets"][-1]) + ("  (nu = 1.5 fixed)" if fixed else "  (nu swept)"), flush=True)
+        for t in report["targets"]:
+            if t.get("devices") == a.host_devices and "sims_per_s" in t:
+                goal = 800 if t["dtype"] == "float64" else 2000
+                ok = "met" if t["sims_per_s"] >= goal else "not met"
+                print(f"target {t['dtype']}, {t['design']}: median {t['sims_per_s']:.0f} sims/s "
+                      f"(runs {t['sims_per_s_min']:.0f}-{t['sims_per_s_max']:.0f}; >= {goal}: {ok})")
     if not a.skip_scaling:
         print(f"\nscaling: float64, {a.host_devices} devices, {dur:g} s runs, chunk {a.chunk_size}")
         print(HEADER)

@@ -285,3 +285,23 @@ def test_grouped_chunk_equals_vmap():
 
     expected = S.CPU_MAP_BATCH if len(jax.local_devices()) >= usable_cores() else 0
     assert S._map_batch(jax) == expected
+
+
+def test_sweep_bench_reports_the_median_run(tmp_path):
+    from jaxforce import sweep_bench
+
+    runs = [{"sims_per_s": v, "run": i} for i, v in enumerate((300.0, 100.0, 200.0))] + [{"error": "boom"}]
+    med = sweep_bench._median_run(runs)
+    assert med["run"] == 2 and med["sims_per_s"] == 200.0
+    assert med["sims_per_s_runs"] == [300.0, 100.0, 200.0] and (med["sims_per_s_min"], med["sims_per_s_max"]) == (100.0, 300.0)
+    assert med["n_runs"] == 4 and med["n_failed_runs"] == 1
+    # End to end on a tiny size: every target configuration once, one scaling point.
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    cmd = [sys.executable, "-m", "jaxforce.sweep_bench", "--quick", "--n", "16", "--repeats", "1", "--sizes", "4",
+           "--out", str(tmp_path)]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rep = json.loads((tmp_path / "sweep_bench.json").read_text())
+    assert len(rep["targets"]) == 5 and len(rep["scaling"]) == 1
+    assert all(t["n"] == 16 and t["n_failed"] == 0 and t["n_runs"] == 1 for t in rep["targets"])
+    assert "median over 1 round(s)" in proc.stdout
