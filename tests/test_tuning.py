@@ -310,3 +310,17 @@ def test_baseline_controllers_reparam():
     assert st.n_skipped == 0 and all(math.isfinite(r["loss"]) for r in st.history)
     q = rp.to_params(st.z)
     assert float(q.kp) > 0 and float(q.ki) > 0 and float(q.kd) > 0
+
+
+def test_report_quotes_the_tuners_own_gradient_cost(tmp_path):
+    # The tuner differentiates in checkpointed reverse mode: its report quotes that row, not the fastest mode.
+    from tuning import pipeline
+
+    rows = [{"method": "forward", "ratio_to_forward": 1.0}, {"method": "jacfwd (forward mode)", "ratio_to_forward": 4.0},
+            {"method": pipeline.TUNER_GRADIENT, "ratio_to_forward": 6.0}]
+    p = tmp_path / "bench.json"
+    p.write_text(json.dumps({"rows": rows, "best_ratio": 4.0}))
+    assert pipeline.measured_grad_cost_ratio(str(p)) == 6.0
+    p.write_text(json.dumps({"best_ratio": 3.5}))  # an older file without rows
+    assert pipeline.measured_grad_cost_ratio(str(p)) == 3.5
+    assert pipeline.measured_grad_cost_ratio(str(tmp_path / "missing.json")) is None

@@ -286,10 +286,18 @@ def _compare(st, b: dict, start_loss: float, tune_s: float, ratio: float | None,
             "popsize": b["popsize"], "generations": b["generations"], "verdict": verdict}
 
 
+TUNER_GRADIENT = "grad reverse, checkpoint=True"  # the mode the tuner differentiates in (see make_objective above)
+
+
 def measured_grad_cost_ratio(path: str = "tuning/results/bench.json") -> float | None:
-    """The gradient/forward cost ratio that ``python -m tuning.bench`` measured, if its JSON is there."""
+    """The gradient/forward cost ratio of the tuner's own gradient mode (:data:`TUNER_GRADIENT`) that
+    ``python -m tuning.bench`` measured, if its JSON is there (older files: their fastest mode)."""
     try:
         with open(path) as f:
-            return float(json.load(f)["best_ratio"])
+            res = json.load(f)
+        rows = {r["method"]: r for r in res.get("rows", [])}
+        if TUNER_GRADIENT in rows:
+            return float(rows[TUNER_GRADIENT]["ratio_to_forward"])
+        return float(res["best_ratio"])
     except (OSError, KeyError, TypeError, ValueError):
         return None
