@@ -313,14 +313,40 @@ def test_baseline_controllers_reparam():
 
 
 def test_report_quotes_the_tuners_own_gradient_cost(tmp_path):
-    # The tuner differentiates in checkpointed reverse mode: its report quotes that row, not the fastest mode.
+    # The report quotes the row of the mode the tuner differentiates in, not the fastest mode.
     from tuning import pipeline
 
-    rows = [{"method": "forward", "ratio_to_forward": 1.0}, {"method": "jacfwd (forward mode)", "ratio_to_forward": 4.0},
-            {"method": pipeline.TUNER_GRADIENT, "ratio_to_forward": 6.0}]
+    rows = [{"method": "forward", "ratio_to_forward": 1.0}, {"method": pipeline.FORWARD_GRADIENT, "ratio_to_forward": 4.0},
+            {"method": pipeline.REVERSE_GRADIENT, "ratio_to_forward": 6.0}]
     p = tmp_path / "bench.json"
     p.write_text(json.dumps({"rows": rows, "best_ratio": 4.0}))
     assert pipeline.measured_grad_cost_ratio(str(p)) == 6.0
+    assert pipeline.measured_grad_cost_ratio(str(p), pipeline.FORWARD_GRADIENT) == 4.0
     p.write_text(json.dumps({"best_ratio": 3.5}))  # an older file without rows
     assert pipeline.measured_grad_cost_ratio(str(p)) == 3.5
     assert pipeline.measured_grad_cost_ratio(str(tmp_path / "missing.json")) is None
+
+
+def test_forward_and_reverse_mode_give_the_same_steps(tuner):
+    # grad_mode only changes how the gradient is computed: same loss, gradient (to rounding) and path.
+    from tuning.objective import value_and_grad
+
+    tu, rp, obj, sc = tuner
+    z = {k: jnp.asarray(v) for k, v in rp.init().items()}
+    f = lambda z_: obj.loss(z_, sc, 2e-6)
+    (lr, _), gr = jax.jit(value_and_grad(f))(z)
+    (lf, _), gf = jax.jit(value_and_grad(f, forward=True))(z)
+    assert float(lf) == pytest.approx(float(lr), rel=1e-12)
+    assert_tree_allclose(gf, gr, rtol=1e-9, atol=1e-12)
+    # per-scenario (clipped) gradients as well
+    zeros = {k: jnp.zeros((sc.size,) + v.shape) for k, v in z.items()}
+    assert_tree_allclose(obj.loss_and_grad(z, sc, 2e-6, 0.5, zeros, forward=True), obj.loss_and_grad(z, sc, 2e-6, 0.5, zeros),
+                         rtol=1e-9, atol=1e-12)
+    runs = {}
+    for mode in ("forward", "reverse"):
+        t = Tuner(obj, sc, dataclasses.replace(tu.cfg, grad_mode=mode, iterations=3), seed=0)
+        runs[mode] = t.run(t.init(rp.init()), progress=False)
+    assert_tree_allclose(runs["forward"].z, runs["reverse"].z, rtol=1e-9, atol=1e-12)
+    assert tconfig.uses_forward_mode(tu.cfg, 6) and not tconfig.uses_forward_mode(tu.cfg, 200)
+    with pytest.raises(ParameterError, match="grad_mode"):
+        dataclasses.replace(tu.cfg, grad_mode="sideways").check()

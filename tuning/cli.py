@@ -63,7 +63,9 @@ def run(args) -> int:
             print(f"[{name}]")
             print(gradcheck.table(r))
         return 0 if res["exact"]["ok"] else 1
-    ratio = args.grad_cost_ratio if args.grad_cost_ratio is not None else pipeline.measured_grad_cost_ratio()
+    ratio = args.grad_cost_ratio
+    if ratio is None:
+        ratio = pipeline.measured_grad_cost_ratio(method=pipeline.tuner_gradient_method(cfg))
     rep = pipeline.run_config(cfg, args.out, resume=args.resume, progress=not args.quiet,
                               baseline=not args.no_baseline, stop_after=args.stop_after,
                               grad_cost_ratio=ratio)

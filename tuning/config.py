@@ -175,6 +175,12 @@ class OptimizerConfig:
         ``E[L(z + sigma eps)]``, whose gradient stays informative where the exact
         objective is rough on scales below ``sigma`` (see docs/tuning.md); the
         guard compares both points with the same offsets.
+      grad_mode: how the ``z``-gradient is computed: ``reverse`` (``jax.grad`` through the
+        checkpointed simulation), ``forward`` (``jax.jacfwd``, one tangent per tuned scalar) or
+        ``auto`` (forward when at most :data:`FORWARD_MODE_MAX_SCALARS` scalars are tuned, else
+        reverse). Same gradient to rounding. Measured on the robust batch with 6 scalars (``python -m
+        tuning.bench``): forward 4.8x a forward pass, checkpointed reverse 6.0x; reverse wins for
+        many scalars (RBF centres and widths).
       eval_every: evaluate the exact-sign objective on the full training set
         every this many steps (monitoring, not counted in the simulation budget; 0: off).
       inject_nan_at: steps whose loss is replaced by NaN (fault injection for tests).
@@ -198,6 +204,7 @@ class OptimizerConfig:
     boundary_end: float = 1e-8
     smoothing_start: float = 0.0
     smoothing_end: float = 0.0
+    grad_mode: str = "auto"
     eval_every: int = 10
     max_consecutive_errors: int = 1000
     inject_nan_at: tuple[int, ...] = ()
@@ -221,8 +228,21 @@ class OptimizerConfig:
         _check_pos(w, "boundary_end", self.boundary_end, allow_zero=True)
         _check_pos(w, "smoothing_start", self.smoothing_start, allow_zero=True)
         _check_pos(w, "smoothing_end", self.smoothing_end, allow_zero=True)
+        _choice(w, "grad_mode", self.grad_mode, ("auto", "reverse", "forward"))
         _check_pos(w, "eval_every", self.eval_every, integer=True, allow_zero=True)
         _check_pos(w, "max_consecutive_errors", self.max_consecutive_errors, integer=True)
+
+
+# ``grad_mode = "auto"`` uses forward mode up to this many tuned scalars: its cost grows with the
+# number of tangents (6 scalars: 4.8x a forward pass, against 6.0x for checkpointed reverse mode).
+FORWARD_MODE_MAX_SCALARS = 8
+
+
+def uses_forward_mode(cfg: "OptimizerConfig", n_scalars: int) -> bool:
+    """Whether the tuner differentiates in forward mode for ``n_scalars`` tuned scalars."""
+    if cfg.grad_mode == "auto":
+        return n_scalars <= FORWARD_MODE_MAX_SCALARS
+    return cfg.grad_mode == "forward"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -210,7 +210,7 @@ class Objective:
             per = jax.vmap(lambda d, s: self.one(self.params_at(_shift(z, d), boundary), s))(dz, sc)
         return self.aggregate(self.scenario_loss(per.J)), per
 
-    def loss_and_grad(self, z: dict, sc: Scenarios, boundary, clip, dz: dict | None = None
+    def loss_and_grad(self, z: dict, sc: Scenarios, boundary, clip, dz: dict | None = None, forward: bool = False
                       ) -> tuple[Any, PerScenario, dict]:
         """Loss and its ``z``-gradient with each scenario's gradient clipped to norm ``clip`` (<= 0: no clip).
 
@@ -228,13 +228,16 @@ class Objective:
         gradient (randomised smoothing): where the exact objective is rough on
         a scale below ``sigma`` (chattering, contact loss), the smoothed one
         still has a useful descent direction.
+
+        ``forward``: per-scenario gradients by forward mode (:func:`value_and_grad`).
         """
         def one_loss(z_, d, s):
             params = self.params_at(_shift(z_, d), boundary)
             per = self.one(params, s)
             return self.scenario_loss(per.J), per
 
-        (Ji, per), gi = jax.vmap(jax.value_and_grad(one_loss, has_aux=True), in_axes=(None, 0, 0))(z, dz, sc)
+        (Ji, per), gi = jax.vmap(lambda z_, d, s: value_and_grad(lambda y: one_loss(y, d, s), forward)(z_),
+                                 in_axes=(None, 0, 0))(z, dz, sc)
         loss, w = jax.value_and_grad(self.aggregate)(Ji)
         norms = jnp.sqrt(sum(jnp.sum(jnp.square(v).reshape(v.shape[0], -1), axis=1) for v in gi.values()))
         safe = jnp.where(norms > 0, norms, 1.0)
@@ -246,6 +249,24 @@ class Objective:
         """The same objective for fixed parameters (e.g. the shipped defaults)."""
         per = jax.vmap(lambda s: self.one(params, s))(sc)
         return self.aggregate(self.scenario_loss(per.J)), per
+
+
+def value_and_grad(f: Callable, forward: bool = False) -> Callable:
+    """``jax.value_and_grad(f, has_aux=True)``, or the same result by forward mode (``jax.jacfwd``, one
+    tangent per scalar of the argument: cheaper than reverse mode through the simulation for a few
+    tuned scalars; see ``OptimizerConfig.grad_mode``)."""
+    if not forward:
+        return jax.value_and_grad(f, has_aux=True)
+
+    def with_value(z):
+        v, aux = f(z)
+        return v, (v, aux)
+
+    def vg(z):
+        jac, (v, aux) = jax.jacfwd(with_value, has_aux=True)(z)
+        return (v, aux), jac
+
+    return vg
 
 
 def _shift(z: dict, dz: dict | None) -> dict:

@@ -30,8 +30,8 @@ import optax
 from jaxforce import ParameterError
 from jaxforce.io import atomic_savez
 
-from .config import OptimizerConfig
-from .objective import Objective, Scenarios, smoothing_offsets, summarize
+from .config import OptimizerConfig, uses_forward_mode
+from .objective import Objective, Scenarios, smoothing_offsets, summarize, value_and_grad
 
 
 def lr_schedule(cfg: OptimizerConfig) -> optax.Schedule:
@@ -117,11 +117,11 @@ class Tuner:
 
         def step(z, opt_state, sc, boundary, poison, step_scale, dz):
             self.n_traces += 1
-
+            forward = uses_forward_mode(cfg, sum(int(np.size(v)) for v in z.values()))
             if cfg.scenario_clip > 0:
-                loss, per, g = objective.loss_and_grad(z, sc, boundary, cfg.scenario_clip, dz)
+                loss, per, g = objective.loss_and_grad(z, sc, boundary, cfg.scenario_clip, dz, forward)
             else:
-                (loss, per), g = jax.value_and_grad(lambda z_: objective.loss(z_, sc, boundary, dz), has_aux=True)(z)
+                (loss, per), g = value_and_grad(lambda z_: objective.loss(z_, sc, boundary, dz), forward)(z)
             loss = loss + poison
             ok = jnp.isfinite(loss) & _tree_finite(g)
             g = jax.tree_util.tree_map(lambda a: jnp.where(ok, a, jnp.nan), g)

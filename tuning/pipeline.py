@@ -24,7 +24,7 @@ from jaxforce.io import ensure_writable_dir, manifest, save_params
 from . import certify as cert
 from . import gradcheck, report
 from .baseline import run_baseline
-from .config import TuneConfig, build_reparam, start_params
+from .config import TuneConfig, build_reparam, start_params, uses_forward_mode
 from .objective import Objective, build_scenarios, make_objective
 from .optimize import Tuner, fingerprint, load_checkpoint, save_checkpoint
 
@@ -286,18 +286,27 @@ def _compare(st, b: dict, start_loss: float, tune_s: float, ratio: float | None,
             "popsize": b["popsize"], "generations": b["generations"], "verdict": verdict}
 
 
-TUNER_GRADIENT = "grad reverse, checkpoint=True"  # the mode the tuner differentiates in (see make_objective above)
+# The rows of ``python -m tuning.bench`` for the tuner's two gradient modes (the reverse one runs
+# through the checkpointed simulation, see make_objective above).
+REVERSE_GRADIENT = "grad reverse, checkpoint=True"
+FORWARD_GRADIENT = "jacfwd (forward mode)"
 
 
-def measured_grad_cost_ratio(path: str = "tuning/results/bench.json") -> float | None:
-    """The gradient/forward cost ratio of the tuner's own gradient mode (:data:`TUNER_GRADIENT`) that
-    ``python -m tuning.bench`` measured, if its JSON is there (older files: their fastest mode)."""
+def tuner_gradient_method(cfg) -> str:
+    """The ``tuning.bench`` row of the gradient mode the tuner uses for ``cfg`` (``optimizer.grad_mode``)."""
+    n = sum(int(np.size(v)) for v in build_reparam(cfg).init().values())
+    return FORWARD_GRADIENT if uses_forward_mode(cfg.optimizer, n) else REVERSE_GRADIENT
+
+
+def measured_grad_cost_ratio(path: str = "tuning/results/bench.json", method: str = REVERSE_GRADIENT) -> float | None:
+    """The gradient/forward cost ratio of gradient mode ``method`` (a row name of ``python -m
+    tuning.bench``) that the benchmark measured, if its JSON is there (older files: their fastest mode)."""
     try:
         with open(path) as f:
             res = json.load(f)
         rows = {r["method"]: r for r in res.get("rows", [])}
-        if TUNER_GRADIENT in rows:
-            return float(rows[TUNER_GRADIENT]["ratio_to_forward"])
+        if method in rows:
+            return float(rows[method]["ratio_to_forward"])
         return float(res["best_ratio"])
     except (OSError, KeyError, TypeError, ValueError):
         return None
