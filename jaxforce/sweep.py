@@ -823,12 +823,14 @@ def _full_dict(obj: Any) -> Any:
 CPU_MAP_BATCH = 32
 
 
-def _map_batch(jax) -> int:
+def _map_batch() -> int:
     """:data:`CPU_MAP_BATCH` on CPU with at least one device per usable core, else 0 (plain vmap).
 
     With fewer CPU devices than cores, XLA spreads a vmapped chunk's large kernels over the
     idle cores, which one-kernel groups cannot do.
     """
+    import jax
+
     from .xla_env import usable_cores
 
     cpu = jax.devices()[0].platform == "cpu"
@@ -868,7 +870,7 @@ class _ChunkRunner:
         self.rows_sharding = NamedSharding(self.mesh, PartitionSpec("batch", None))
         self.seed_sharding = NamedSharding(self.mesh, PartitionSpec("batch"))
         self.dtype = np.float64 if p.config.dtype == "float64" else np.float32
-        self.map_batch = _map_batch(jax)
+        self.map_batch = _map_batch()
         local = _local_chunk(point, self.map_batch)
         spec_rows, spec_pts = PartitionSpec("batch", None), PartitionSpec("batch")
         fn = jax.jit(

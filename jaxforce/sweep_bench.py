@@ -101,6 +101,10 @@ def _spawn(n: int, dtype: str, devices: int, duration: float, chunk: int, contro
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def _nu_label(fixed: bool) -> str:
+    return "  (nu = 1.5 fixed)" if fixed else "  (nu swept)"
+
+
 def _median_run(runs: list[dict]) -> dict:
     """The run with the median throughput (all its fields), plus every run's throughput."""
     good = [r for r in runs if "sims_per_s" in r]
@@ -189,11 +193,11 @@ def main(argv: list[str] | None = None) -> int:
             for i, (dtype, dev, fixed) in enumerate(configs):
                 r = _spawn(n_target, dtype, dev, dur, a.chunk_size, a.controller, fixed)
                 runs[i].append(r)
-                print(_row(r) + ("  (nu = 1.5 fixed)" if fixed else "  (nu swept)"), flush=True)
+                print(_row(r) + _nu_label(fixed), flush=True)
         print(f"\nmedian over {a.repeats} round(s)\n{HEADER}")
         for i, (dtype, dev, fixed) in enumerate(configs):
             report["targets"].append(_median_run(runs[i]))
-            print(_row(report["targets"][-1]) + ("  (nu = 1.5 fixed)" if fixed else "  (nu swept)"), flush=True)
+            print(_row(report["targets"][-1]) + _nu_label(fixed), flush=True)
         for t in report["targets"]:
             if t.get("devices") == a.host_devices and "sims_per_s" in t:
                 goal = 800 if t["dtype"] == "float64" else 2000

@@ -284,7 +284,7 @@ def test_grouped_chunk_equals_vmap():
     from jaxforce.xla_env import usable_cores
 
     expected = S.CPU_MAP_BATCH if len(jax.local_devices()) >= usable_cores() else 0
-    assert S._map_batch(jax) == expected
+    assert S._map_batch() == expected
 
 
 def test_sweep_bench_reports_the_median_run(tmp_path):

@@ -16,6 +16,14 @@ import statistics
 import time
 
 
+# Row names of the table; tuning.pipeline looks up the tuner's own mode by them.
+FORWARD_MODE = "jacfwd (forward mode)"
+
+
+def reverse_mode(checkpoint: bool) -> str:
+    return f"grad reverse, checkpoint={checkpoint}"
+
+
 def _compile(fn, *args):
     import jax
 
@@ -71,8 +79,8 @@ def main(argv=None) -> int:
         f = lambda z_, o=obj: o.loss(z_, sc, b)[0]
         if ck:
             fns["forward"] = jax.jit(f)
-            fns["jacfwd (forward mode)"] = jax.jit(jax.jacfwd(f))
-        fns[f"grad reverse, checkpoint={ck}"] = jax.jit(jax.grad(f))
+            fns[FORWARD_MODE] = jax.jit(jax.jacfwd(f))
+        fns[reverse_mode(ck)] = jax.jit(jax.grad(f))
     compile_s = {k: _compile(fn, z) for k, fn in fns.items()}
     ts = _interleaved(fns, (z,), args.repeats)
     fwd, fwd_med = min(ts["forward"]), statistics.median(ts["forward"])
@@ -81,7 +89,7 @@ def main(argv=None) -> int:
              for k, v in ts.items()]
     grads = [t for t in table if t["method"] != "forward"]
     best = min(grads, key=lambda t: t["run_s"])
-    n_scalars = sum(int(v.size) for v in z.values())
+    n_scalars = config.count_scalars(z)
     res = {
         "config": cfg.name,
         "batch": sc.size,

@@ -29,6 +29,8 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 import jaxforce
 from jaxforce import ParameterError
 from jaxforce.io import read_mapping
@@ -236,6 +238,11 @@ class OptimizerConfig:
 # ``grad_mode = "auto"`` uses forward mode up to this many tuned scalars: its cost grows with the
 # number of tangents (6 scalars: 4.8x a forward pass, against 6.0x for checkpointed reverse mode).
 FORWARD_MODE_MAX_SCALARS = 8
+
+
+def count_scalars(z: dict) -> int:
+    """Number of tuned scalars in a ``z`` dict (the reparametrised point; arrays count by size)."""
+    return sum(int(np.size(v)) for v in z.values())
 
 
 def uses_forward_mode(cfg: "OptimizerConfig", n_scalars: int) -> bool:

@@ -30,7 +30,7 @@ import optax
 from jaxforce import ParameterError
 from jaxforce.io import atomic_savez
 
-from .config import OptimizerConfig, uses_forward_mode
+from .config import OptimizerConfig, count_scalars, uses_forward_mode
 from .objective import Objective, Scenarios, smoothing_offsets, summarize, value_and_grad
 
 
@@ -117,7 +117,7 @@ class Tuner:
 
         def step(z, opt_state, sc, boundary, poison, step_scale, dz):
             self.n_traces += 1
-            forward = uses_forward_mode(cfg, sum(int(np.size(v)) for v in z.values()))
+            forward = uses_forward_mode(cfg, count_scalars(z))
             if cfg.scenario_clip > 0:
                 loss, per, g = objective.loss_and_grad(z, sc, boundary, cfg.scenario_clip, dz, forward)
             else:

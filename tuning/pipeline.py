@@ -24,7 +24,8 @@ from jaxforce.io import ensure_writable_dir, manifest, save_params
 from . import certify as cert
 from . import gradcheck, report
 from .baseline import run_baseline
-from .config import TuneConfig, build_reparam, start_params, uses_forward_mode
+from .bench import FORWARD_MODE, reverse_mode
+from .config import TuneConfig, build_reparam, count_scalars, start_params, uses_forward_mode
 from .objective import Objective, build_scenarios, make_objective
 from .optimize import Tuner, fingerprint, load_checkpoint, save_checkpoint
 
@@ -288,13 +289,13 @@ def _compare(st, b: dict, start_loss: float, tune_s: float, ratio: float | None,
 
 # The rows of ``python -m tuning.bench`` for the tuner's two gradient modes (the reverse one runs
 # through the checkpointed simulation, see make_objective above).
-REVERSE_GRADIENT = "grad reverse, checkpoint=True"
-FORWARD_GRADIENT = "jacfwd (forward mode)"
+REVERSE_GRADIENT = reverse_mode(checkpoint=True)
+FORWARD_GRADIENT = FORWARD_MODE
 
 
 def tuner_gradient_method(cfg) -> str:
     """The ``tuning.bench`` row of the gradient mode the tuner uses for ``cfg`` (``optimizer.grad_mode``)."""
-    n = sum(int(np.size(v)) for v in build_reparam(cfg).init().values())
+    n = count_scalars(build_reparam(cfg).init())
     return FORWARD_GRADIENT if uses_forward_mode(cfg.optimizer, n) else REVERSE_GRADIENT
 
 
