@@ -9,6 +9,8 @@ additions over slices fuses into the surrounding elementwise kernel instead
 sum: where several do, :func:`dot_stored` is the better form.
 
 :func:`computed_once` and :func:`dot_stored`: a value that many kernels need, computed once.
+
+:func:`runs_minor`: a layout hint for the batched carry of the simulation loop.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 from jax import Array
+from jax.experimental.layout import Layout, with_layout_constraint
 
 
 @jax.custom_jvp
@@ -85,3 +88,45 @@ def computed_once(pred: Array) -> Array:
     """
     f = jax.lax.stop_gradient(pred.astype(jnp.result_type(float)))
     return jnp.sqrt(f) > 0.5
+
+
+RUNS_MINOR_MAX = 32
+"""Largest batch for which :func:`runs_minor` asks for the runs-minor layout (see there)."""
+
+
+def _runs_minor_rule(axis_size: int, in_batched, x: Array):
+    (batched,) = in_batched
+    if batched and x.ndim >= 2 and axis_size <= RUNS_MINOR_MAX:
+        x = with_layout_constraint(x, Layout(tuple(range(1, x.ndim)) + (0,)))
+    return x, batched
+
+
+@jax.custom_jvp
+def runs_minor(x: Array) -> Array:
+    """``x``, with a layout hint: under ``vmap`` of at most :data:`RUNS_MINOR_MAX` runs, XLA stores it
+    with the run axis minor-most (``(runs, n)`` as ``n`` rows of ``runs``).
+
+    For the simulation's carried state. vmap puts the run axis first, and
+    XLA:CPU keeps a loop's carried ``(runs, n)`` arrays row-major: each run's
+    ``n`` values together. The RBF step works on ``(n, runs)`` arrays (runs on
+    the minor axis, :func:`jaxforce.controllers.rbfnn.step`), so the kernels
+    of a step that read the 28 carried weights (the output ``u_NN``, the
+    learning law, the finiteness test, the status select) transposed them on
+    the way in and out. With the hint the carry is stored runs-minor and those
+    reads follow the RBF step's layout. A layout is not a value: results are
+    bit for bit those without the hint. Same-process A/B in sweep groups of 32
+    runs, every metric returned, float64: 1.05-1.07x per run-step with a swept
+    ``nu`` (medians of three runs), within noise with ``nu`` fixed. In one
+    vmap of 4096 runs a runs-minor carry was 6-17 % *slower*, hence the limit:
+    the sweep runner's CPU group size (docs/performance.md, item 15).
+    Unbatched, for larger batches and for per-run scalars it is the identity;
+    its derivative is the identity.
+    """
+    f = jax.custom_batching.custom_vmap(lambda y: y)
+    f.def_vmap(_runs_minor_rule)
+    return f(x)
+
+
+@runs_minor.defjvp
+def _runs_minor_jvp(primals, tangents):
+    return runs_minor(primals[0]), tangents[0]

@@ -27,7 +27,7 @@ import numpy as np
 from jax import Array
 
 from . import plant as plant_mod
-from ._unrolled import computed_once
+from ._unrolled import computed_once, runs_minor
 from .contact import contact_force, static_exponent
 from .controllers.base import Controller, Measurement, RefSample
 from .drive import drive_output
@@ -300,6 +300,9 @@ def _simulate(
         sel = lambda new, old: jax.tree_util.tree_map(lambda a_, b_: jnp.where(keep, a_, b_), new, old)
         acc_new = _update_acc(acc, live, t, F_d - F_true, F_true, u, aux, u_n_star, options.effort_window)
         carry_new = (sel(ps_new, ps), sel(amp_new, amp), sel(cs_new, cs), sel(queue_new, queue), acc_new, status_new)
+        # Stored with the runs on the minor axis in a small vmapped batch (a sweep group): the RBF
+        # step reads and writes the carried weights in that layout (jaxforce._unrolled.runs_minor).
+        carry_new = jax.tree_util.tree_map(runs_minor, carry_new)
         out = None
         if options.record:
             out = Trajectory(

@@ -22,7 +22,9 @@ arrays per stage) and ``library_log`` (the general power with XLA's float64
 ``log``; differs from base only with ``--swept-nu``) and ``keep_recomputed``
 (no :func:`jaxforce._unrolled.computed_once` hint on the status predicate) and ``contact_recomputed``
 (each substep's first RK4 stage evaluates the contact force again instead of taking the one the
-previous substep computed for the amplifier: five Hunt-Crossley evaluations per substep, not four).
+previous substep computed for the amplifier: five Hunt-Crossley evaluations per substep, not four)
+and ``carry_runs_first`` (no :func:`jaxforce._unrolled.runs_minor` layout hint on the loop's carry:
+XLA keeps a small batch's carried ``(runs, 28)`` RBF weights row-major).
 """
 
 from __future__ import annotations
@@ -35,10 +37,10 @@ import time
 from pathlib import Path
 
 VARIANTS = ("base", "rbf_reductions", "rbf_output_chain", "rbf_strided_centres", "rbf_runs_first", "plant_unstacked", "library_log", "keep_recomputed",
-            "contact_recomputed", "no_friction", "substeps_5", "no_rbf_features")
+            "contact_recomputed", "carry_runs_first", "no_friction", "substeps_5", "no_rbf_features")
 # Previous formulations of the same model: their sums must agree with base (to rounding).
 SAME_MODEL = ("rbf_reductions", "rbf_output_chain", "rbf_strided_centres", "rbf_runs_first", "plant_unstacked", "library_log", "keep_recomputed",
-              "contact_recomputed")
+              "contact_recomputed", "carry_runs_first")
 
 
 def _rbf_plain(learning, rbfnn, features, dot):
@@ -102,6 +104,10 @@ def _patch(name: str):
         f0 = plant.step
         plant.step = lambda s, u_drive, h, p, mem, F0=None: f0(s, u_drive, h, p, mem)
         return lambda: setattr(plant, "step", f0)
+    if name == "carry_runs_first":
+        f0 = sim.runs_minor
+        sim.runs_minor = lambda x: x
+        return lambda: setattr(sim, "runs_minor", f0)
     if name == "no_friction":
         f0 = plant.friction_force
         plant.friction_force = lambda v, z, f: 0.0 * v
@@ -206,6 +212,7 @@ DESCR = {
     "library_log": "previous general power (XLA's float64 log, a scalar library call)",
     "keep_recomputed": "previous status select (the keep predicate recomputed in every output kernel)",
     "contact_recomputed": "previous substep (contact force evaluated again in the first RK4 stage: 5 per substep)",
+    "carry_runs_first": "previous carry layout (no runs-minor hint: the carried RBF weights row-major)",
     "no_friction": "friction force removed (exp + tanh per RK4 stage)",
     "substeps_5": "5 instead of 10 RK4 substeps",
     "no_rbf_features": "RBF features replaced by a constant",

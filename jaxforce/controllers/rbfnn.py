@@ -142,9 +142,11 @@ def step(p: RBFParams, w: Array, chi: Array, s: Array, Ts: float) -> tuple[Array
     runs on the *minor* axis, ``(n + 1, runs)``: vmap's own rule puts them
     first, ``(runs, n + 1)``, where XLA:CPU vectorises the 28-long rows with
     a remainder and reads the weights as stride-28 columns for the sum.
-    The weights are transposed in and out; in the simulation XLA keeps the
-    carried ``(runs, n + 1)`` weights row-major and fuses the transposes into
-    the kernels that read them (the status select, the finiteness test).
+    The weights are transposed in and out; in a small batch the simulation
+    asks XLA to store its carried ``(runs, n + 1)`` weights runs-minor too
+    (:func:`jaxforce._unrolled.runs_minor`), so that those transposes are
+    contiguous reads; in a larger one XLA keeps them row-major and fuses the
+    transposes into the kernels that read them.
     Same results bit for bit; 1.04-1.10x per batched run-step in a sweep
     group (docs/performance.md, item 14). Derivatives (``jvp``, ``grad``,
     also batched) use the plain formulation through a custom JVP, so
