@@ -115,10 +115,11 @@ def runs_minor(x: Array) -> Array:
     the way in and out. With the hint the carry is stored runs-minor and those
     reads follow the RBF step's layout. A layout is not a value: results are
     bit for bit those without the hint. Same-process A/B in sweep groups of 32
-    runs, every metric returned, float64: 1.05-1.07x per run-step with a swept
-    ``nu`` (medians of three runs), within noise with ``nu`` fixed. In one
-    vmap of 4096 runs a runs-minor carry was 6-17 % *slower*, hence the limit:
-    the sweep runner's CPU group size (docs/performance.md, item 15).
+    runs, every metric returned: 1.05-1.07x per run-step in float64 with a swept
+    ``nu`` (medians of three runs), within noise with ``nu`` fixed; 1.06-1.08x
+    in float32. In one vmap of 4096 runs a runs-minor carry was 6-17 %
+    *slower*, hence the limit: the sweep runner's CPU group size
+    (docs/performance.md, item 15).
     Unbatched, for larger batches and for per-run scalars it is the identity;
     its derivative is the identity.
     """
