@@ -120,6 +120,11 @@ def runs_minor(x: Array) -> Array:
     in float32. In one vmap of 4096 runs a runs-minor carry was 6-17 %
     *slower*, hence the limit: the sweep runner's CPU group size
     (docs/performance.md, item 15).
+    The simulation's finiteness test of the new state reads its leaves through
+    it too (item 16): otherwise XLA transposed the freshly computed weights
+    back to ``(runs, 28)`` for the test, recomputing the learning law inside
+    it; with the hint they are stored once, runs-minor, and the test reads
+    them (1.02-1.12x, most in float32).
     Unbatched, for larger batches and for per-run scalars it is the identity;
     its derivative is the identity.
     """

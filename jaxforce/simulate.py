@@ -197,8 +197,11 @@ def _update_acc(acc: Accumulators, live: Array, t, e, F, u, aux, u_n_star, windo
 
 
 def _finite(tree) -> Array:
+    # Each leaf tested in the runs-minor layout of a small batch (the RBF weights are computed in it):
+    # without the hint XLA transposed the new weights back to (runs, 28) for the test
+    # (docs/performance.md, item 16).
     leaves = jax.tree_util.tree_leaves(tree)
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(l)) for l in leaves]))
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(runs_minor(l))) for l in leaves]))
 
 
 class Period(NamedTuple):

@@ -8,6 +8,7 @@ import pytest
 import jaxforce as jf
 from jaxforce.controllers.learning import LearningController
 from jaxforce.reference import paper_duration
+from jaxforce.simulate import NONFINITE
 from tests.helpers import assert_tree_allclose
 
 CTRL = jf.controller("proposed")
@@ -230,6 +231,21 @@ def test_divergence_is_reported_with_step_and_element():
     assert np.all(np.isfinite(np.asarray(m.rmse)))
     # samples 0..step were taken from a finite state; the divergence shows at the end of `step`
     assert float(r.acc.n[1]) == step[1] + 1 and float(r.acc.n[0]) == N
+
+
+@pytest.mark.parametrize("runs", [4, 40])  # with and without the runs-minor layout hint (<= 32 runs)
+def test_nonfinite_rbf_weights_stop_their_run_only(runs):
+    # A NaN learning rate makes only the new RBF weights non-finite at step 0 (u uses the old,
+    # zero weights): the finiteness test of the batched state must see it in that run alone.
+    kappa = jnp.full((runs,), P0.rbf.kappa).at[1].set(jnp.nan)
+    r = jax.vmap(lambda k: jf.simulate(CTRL, P0.replace(rbf=P0.rbf.replace(kappa=k)), W0, REF, n_steps=50,
+                                        options=jf.SimOptions(record=False)))(kappa)
+    code, step = np.asarray(r.status.code), np.asarray(r.status.step)
+    assert code[1] == NONFINITE and step[1] == 0
+    assert np.all(np.delete(code, 1) == 0) and np.all(np.delete(step, 1) == -1)
+    assert np.all(np.isfinite(np.asarray(r.ctrl_state.w)))  # the state is kept from before the step
+    one = jf.simulate(CTRL, P0, W0, REF, n_steps=50, options=jf.SimOptions(record=False))
+    np.testing.assert_array_equal(np.asarray(r.acc.sum_e2)[0], np.asarray(one.acc.sum_e2))
 
 
 def test_non_hurwitz_gains_refused_unless_asked():

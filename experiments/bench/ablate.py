@@ -24,7 +24,8 @@ arrays per stage) and ``library_log`` (the general power with XLA's float64
 (each substep's first RK4 stage evaluates the contact force again instead of taking the one the
 previous substep computed for the amplifier: five Hunt-Crossley evaluations per substep, not four)
 and ``carry_runs_first`` (no :func:`jaxforce._unrolled.runs_minor` layout hint on the loop's carry:
-XLA keeps a small batch's carried ``(runs, 28)`` RBF weights row-major).
+XLA keeps a small batch's carried ``(runs, 28)`` RBF weights row-major) and ``finite_test_runs_first``
+(the finiteness test of the new state without that hint: XLA transposes the new weights back for it).
 """
 
 from __future__ import annotations
@@ -37,10 +38,11 @@ import time
 from pathlib import Path
 
 VARIANTS = ("base", "rbf_reductions", "rbf_output_chain", "rbf_strided_centres", "rbf_runs_first", "plant_unstacked", "library_log", "keep_recomputed",
-            "contact_recomputed", "carry_runs_first", "no_friction", "substeps_5", "no_rbf_features")
+            "contact_recomputed", "carry_runs_first",
+            "finite_test_runs_first", "no_friction", "substeps_5", "no_rbf_features")
 # Previous formulations of the same model: their sums must agree with base (to rounding).
 SAME_MODEL = ("rbf_reductions", "rbf_output_chain", "rbf_strided_centres", "rbf_runs_first", "plant_unstacked", "library_log", "keep_recomputed",
-              "contact_recomputed", "carry_runs_first")
+              "contact_recomputed", "carry_runs_first", "finite_test_runs_first")
 
 
 def _rbf_plain(learning, rbfnn, features, dot):
@@ -58,6 +60,7 @@ def _rbf_plain(learning, rbfnn, features, dot):
 
 def _patch(name: str):
     """Apply variant ``name``; returns the function that undoes it."""
+    import jax
     import jax.numpy as jnp
     import numpy as np
 
@@ -108,6 +111,15 @@ def _patch(name: str):
         f0 = sim.runs_minor
         sim.runs_minor = lambda x: x
         return lambda: setattr(sim, "runs_minor", f0)
+    if name == "finite_test_runs_first":
+        f0 = sim._finite
+
+        def finite(tree):
+            leaves = jax.tree_util.tree_leaves(tree)
+            return jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in leaves]))
+
+        sim._finite = finite
+        return lambda: setattr(sim, "_finite", f0)
     if name == "no_friction":
         f0 = plant.friction_force
         plant.friction_force = lambda v, z, f: 0.0 * v
@@ -213,6 +225,7 @@ DESCR = {
     "keep_recomputed": "previous status select (the keep predicate recomputed in every output kernel)",
     "contact_recomputed": "previous substep (contact force evaluated again in the first RK4 stage: 5 per substep)",
     "carry_runs_first": "previous carry layout (no runs-minor hint: the carried RBF weights row-major)",
+    "finite_test_runs_first": "previous finiteness test (the new RBF weights transposed back to (runs, 28) for it)",
     "no_friction": "friction force removed (exp + tanh per RK4 stage)",
     "substeps_5": "5 instead of 10 RK4 substeps",
     "no_rbf_features": "RBF features replaced by a constant",
