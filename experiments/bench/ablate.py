@@ -38,8 +38,8 @@ import time
 from pathlib import Path
 
 VARIANTS = ("base", "rbf_reductions", "rbf_output_chain", "rbf_strided_centres", "rbf_runs_first", "plant_unstacked", "library_log", "keep_recomputed",
-            "contact_recomputed", "carry_runs_first",
-            "finite_test_runs_first", "no_friction", "substeps_5", "no_rbf_features")
+            "contact_recomputed", "carry_runs_first", "finite_test_runs_first", "no_friction", "substeps_5",
+            "no_rbf_features")
 # Previous formulations of the same model: their sums must agree with base (to rounding).
 SAME_MODEL = ("rbf_reductions", "rbf_output_chain", "rbf_strided_centres", "rbf_runs_first", "plant_unstacked", "library_log", "keep_recomputed",
               "contact_recomputed", "carry_runs_first", "finite_test_runs_first")
