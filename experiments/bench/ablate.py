@@ -45,17 +45,22 @@ SAME_MODEL = ("rbf_reductions", "rbf_output_chain", "rbf_strided_centres", "rbf_
               "contact_recomputed", "carry_runs_first", "finite_test_runs_first")
 
 
+def _swap(obj, attr: str, value):
+    """Set ``obj.attr = value``; returns the function that restores the previous value."""
+    old = getattr(obj, attr)
+    setattr(obj, attr, value)
+    return lambda: setattr(obj, attr, old)
+
+
 def _rbf_plain(learning, rbfnn, features, dot):
     """Patch the controller's RBF step to the plain formulation (vmap's own batching: runs first)
     built from ``features`` and the inner product ``dot``; returns the undo function."""
-    f0 = learning.rbf_step
 
     def step(p, w, chi, s, Ts):
         phi = features(p, chi)
         return dot(w, phi), rbfnn.learn(p, w, phi, s, Ts)
 
-    learning.rbf_step = step
-    return lambda: setattr(learning, "rbf_step", f0)
+    return _swap(learning, "rbf_step", step)
 
 
 def _patch(name: str):
@@ -88,56 +93,40 @@ def _patch(name: str):
     if name == "rbf_runs_first":
         return _rbf_plain(learning, rbfnn, rbfnn.features, dot_stored)
     if name == "plant_unstacked":
-        f0 = plant.step
-
         def step(s, u_drive, h, p, mem, F0=None):  # RK4 on the PlantState pytree: three arrays per stage
             return plant.rk4(lambda y: plant.derivative(y, u_drive, p, mem), s, h)
 
-        plant.step = step
-        return lambda: setattr(plant, "step", f0)
+        return _swap(plant, "step", step)
     if name == "library_log":
         f0 = contact._pow
-        contact._pow = lambda x, p: f0(x, p) if isinstance(p, (int, float)) else jnp.exp(p * jnp.log(x))
-        return lambda: setattr(contact, "_pow", f0)
+        return _swap(contact, "_pow", lambda x, p: f0(x, p) if isinstance(p, (int, float)) else jnp.exp(p * jnp.log(x)))
     if name == "keep_recomputed":
-        f0 = sim.computed_once
-        sim.computed_once = lambda pred: pred
-        return lambda: setattr(sim, "computed_once", f0)
+        return _swap(sim, "computed_once", lambda pred: pred)
     if name == "contact_recomputed":
         f0 = plant.step
-        plant.step = lambda s, u_drive, h, p, mem, F0=None: f0(s, u_drive, h, p, mem)
-        return lambda: setattr(plant, "step", f0)
+        return _swap(plant, "step", lambda s, u_drive, h, p, mem, F0=None: f0(s, u_drive, h, p, mem))
     if name == "carry_runs_first":
-        f0 = sim.runs_minor
-        sim.runs_minor = lambda x: x
-        return lambda: setattr(sim, "runs_minor", f0)
+        return _swap(sim, "runs_minor", lambda x: x)
     if name == "finite_test_runs_first":
-        f0 = sim._finite
-
         def finite(tree):
             leaves = jax.tree_util.tree_leaves(tree)
             return jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in leaves]))
 
-        sim._finite = finite
-        return lambda: setattr(sim, "_finite", f0)
+        return _swap(sim, "_finite", finite)
     if name == "no_friction":
-        f0 = plant.friction_force
-        plant.friction_force = lambda v, z, f: 0.0 * v
-        return lambda: setattr(plant, "friction_force", f0)
+        return _swap(plant, "friction_force", lambda v, z, f: 0.0 * v)
     if name == "substeps_5":
         f0 = sim.control_period
 
         def control_period(controller, params, world, *a, **k):
             return f0(controller, params, world.replace(substeps=5), *a, **k)
 
-        sim.control_period = control_period
-        return lambda: setattr(sim, "control_period", f0)
+        return _swap(sim, "control_period", control_period)
     if name == "no_rbf_features":
-        f0, r0 = rbfnn.features, rbfnn._features_runs_last
-        rbfnn.features = lambda p, chi: jnp.concatenate([jnp.ones_like(chi[:1]), 0.0 * p.widths + chi[0]])
-        rbfnn._features_runs_last = lambda p, bp, chi, runs: jnp.concatenate(
-            [jnp.ones_like(chi[:1]), jnp.zeros((np.shape(p.widths)[-1], 1)) + chi[0]])
-        return lambda: (setattr(rbfnn, "features", f0), setattr(rbfnn, "_features_runs_last", r0))
+        undo_f = _swap(rbfnn, "features", lambda p, chi: jnp.concatenate([jnp.ones_like(chi[:1]), 0.0 * p.widths + chi[0]]))
+        undo_r = _swap(rbfnn, "_features_runs_last", lambda p, bp, chi, runs: jnp.concatenate(
+            [jnp.ones_like(chi[:1]), jnp.zeros((np.shape(p.widths)[-1], 1)) + chi[0]]))
+        return lambda: (undo_r(), undo_f())
     return lambda: None
 
 
