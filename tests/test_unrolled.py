@@ -66,20 +66,27 @@ def _group(n: int, steps: int = 20):
     return jax.jit(jax.vmap(one)), (lam, jnp.arange(n))
 
 
-def test_simulation_carries_a_groups_weights_runs_minor(monkeypatch):
-    # The hint reaches the compiled loop: a 32-run group's carried (32, 28) RBF weights are stored
-    # runs-minor ({0,1}); without the hint XLA keeps them row-major. Same values either way.
-    f, args = _group(RUNS_MINOR_MAX)
+def _carried_weight_layouts(f, args, runs: int) -> set[str]:
+    """The layouts of the ``(runs, 28)`` float64 arrays that the compiled program's loops carry."""
     hlo = f.lower(*args).compile().as_text()
-    carried = set(re.findall(r"f64\[32,28\]\{([01,]+)\}", " ".join(l for l in hlo.splitlines() if "while(" in l)))
-    assert carried == {"0,1"}
+    loops = " ".join(line for line in hlo.splitlines() if "while(" in line)
+    return set(re.findall(rf"f64\[{runs},28\]\{{([01,]+)\}}", loops))
+
+
+def test_simulation_carries_a_groups_weights_runs_minor(monkeypatch):
+    # The hint reaches the compiled loop: a sweep group's carried (32, 28) RBF weights are stored
+    # runs-minor ({0,1}); without the hint XLA keeps them row-major. Same values either way.
+    from jaxforce.sweep import CPU_MAP_BATCH
+
+    assert CPU_MAP_BATCH <= RUNS_MINOR_MAX, "the sweep runner's CPU groups must get the layout hint"
+    f, args = _group(CPU_MAP_BATCH)
+    assert _carried_weight_layouts(f, args, CPU_MAP_BATCH) == {"0,1"}
     s, w = f(*args)
     sim = sys.modules["jaxforce.simulate"]
     monkeypatch.setattr(sim, "runs_minor", lambda x: x)
     jax.clear_caches()
-    f0, _ = _group(RUNS_MINOR_MAX)
-    hlo0 = f0.lower(*args).compile().as_text()
-    assert set(re.findall(r"f64\[32,28\]\{([01,]+)\}", " ".join(l for l in hlo0.splitlines() if "while(" in l))) == {"1,0"}
+    f0, _ = _group(CPU_MAP_BATCH)
+    assert _carried_weight_layouts(f0, args, CPU_MAP_BATCH) == {"1,0"}
     s0, w0 = f0(*args)
     assert np.array_equal(s, s0) and np.array_equal(w, w0)
     assert np.any(w != 0)  # the weights learned something
