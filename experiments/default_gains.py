@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="experiments/default_gains_results")
     args = ap.parse_args(argv)
-    from jaxforce.xla_env import apply
+    from jaxforce._xla.flags import apply
 
     apply(fast=True)  # the same XLA:CPU setting as the jaxforce CLI
     jax.config.update("jax_enable_x64", True)

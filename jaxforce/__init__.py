@@ -5,7 +5,7 @@ The public API is what this module re-exports; everything else may move.
 
 from __future__ import annotations
 
-from .contact import MEMBRANES, Membrane, contact_force, membrane, safe_pow
+from .world.contact import MEMBRANES, Membrane, contact_force, membrane, safe_pow
 from .controllers import (
     ControlAux,
     FeedbackGains,
@@ -21,11 +21,11 @@ from .controllers import (
     grid_centres,
 )
 from .controllers import MFITSMC, PIDDOB, MFITSMCParams, PIDDOBParams, tde_factor, tde_stable  # baselines
-from .drive import Drive, drive_output
-from .lyapunov import solve_lyapunov
-from .plant import BoucWen, Friction, Plant, PlantState
+from .world.drive import Drive, drive_output
+from .controllers.lyapunov import solve_lyapunov
+from .world.plant import BoucWen, Friction, Plant, PlantState
 from .reference import Reference, evaluate as reference_at, sinusoid
-from .sensors import Sensors
+from .world.sensors import Sensors
 from .simulate import (
     SimOptions,
     SimResult,
@@ -36,15 +36,15 @@ from .simulate import (
     raise_if_diverged,
     simulate,
 )
-from . import xla_env  # entry points call xla_env.apply() before JAX starts
+from ._xla import flags as xla_env  # entry points call xla_env.apply() before JAX starts
 from .validation import ParameterError
-from .world import WORLD_PRESETS, World, world
+from .world.presets import WORLD_PRESETS, World, world
 
 __version__ = "0.1.0"
 
-from .metrics import Metrics, as_dict as metrics_dict, from_accumulators, metrics  # noqa: E402
-from .stability import StabilityReport, check_hurwitz, hurwitz, stability_report  # noqa: E402
-from .sweep import (  # noqa: E402
+from .analysis.metrics import Metrics, as_dict as metrics_dict, from_accumulators, metrics  # noqa: E402
+from .analysis.stability import StabilityReport, check_hurwitz, hurwitz, stability_report  # noqa: E402
+from .sweep.legacy import (  # noqa: E402
     Axis,
     Range,
     SweepConfig,

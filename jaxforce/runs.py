@@ -16,15 +16,15 @@ import jax
 import numpy as np
 
 from ._pytree import from_dict, to_dict
-from .contact import Membrane, membrane
+from .world.contact import Membrane, membrane
 from .controllers import controller
 from .io import ensure_writable_dir, load_params, manifest, read_mapping, write_json
-from .metrics import as_dict, metrics
+from .analysis.metrics import as_dict, metrics
 from .reference import Reference, paper_duration
 from .simulate import SimOptions, diverged, simulate
-from .stability import stability_report
+from .analysis.stability import stability_report
 from .validation import check_range
-from .world import world
+from .world.presets import world
 
 
 @dataclasses.dataclass

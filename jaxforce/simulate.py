@@ -26,16 +26,16 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from . import plant as plant_mod
-from ._unrolled import computed_once, runs_minor
-from .contact import contact_force, static_exponent
+from .world import plant as plant_mod
+from ._xla.layout import computed_once, runs_minor
+from .world.contact import contact_force, static_exponent
 from .controllers.base import Controller, Measurement, RefSample
-from .drive import drive_output
+from .world.drive import drive_output
 from .reference import Reference, evaluate
-from .sensors import amplifier_update, measure_force, measure_position
+from .world.sensors import amplifier_update, measure_force, measure_position
 from .validation import ParameterError, check_int, check_range
-from .world import World
-from .xla_env import warn_if_slow_cpu_loops
+from .world.presets import World
+from ._xla.flags import warn_if_slow_cpu_loops
 
 OK, NONFINITE, BOUND = 0, 1, 2
 STATUS_NAMES = {OK: "ok", NONFINITE: "non-finite state", BOUND: "force above force_limit"}
@@ -304,7 +304,7 @@ def _simulate(
         acc_new = _update_acc(acc, live, t, F_d - F_true, F_true, u, aux, u_n_star, options.effort_window)
         carry_new = (sel(ps_new, ps), sel(amp_new, amp), sel(cs_new, cs), sel(queue_new, queue), acc_new, status_new)
         # Stored with the runs on the minor axis in a small vmapped batch (a sweep group): the RBF
-        # step reads and writes the carried weights in that layout (jaxforce._unrolled.runs_minor).
+        # step reads and writes the carried weights in that layout (jaxforce._xla.layout.runs_minor).
         carry_new = jax.tree_util.tree_map(runs_minor, carry_new)
         out = None
         if options.record:

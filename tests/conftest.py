@@ -6,6 +6,6 @@ jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "standard")
 
 # The entry points' XLA:CPU setting (one kernel per scalar closed loop), before any JAX computation.
-from jaxforce.xla_env import apply  # noqa: E402
+from jaxforce._xla.flags import apply  # noqa: E402
 
 apply(fast=True)

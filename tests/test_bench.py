@@ -63,7 +63,7 @@ def test_bench_command_runs_end_to_end(tmp_path):
     assert doc["results"]["single"]["reference"]["median_ms"] > 0
     assert doc["results"]["batch"]["cases"][0]["throughput_ratio"] > 0
     assert "Agreement with the reference" in (tmp_path / "bench.md").read_text()
-    from jaxforce.xla_env import cpu_has_avx512
+    from jaxforce._xla.flags import cpu_has_avx512
 
     if cpu_has_avx512():  # the batch again with XLA's own vector width, for the wide-vector ratio
         assert "prefer_vector_width" not in doc["results"]["batch_default_width"]["worker"]["xla_flags"]

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import jaxforce as jf
-from jaxforce.contact import contact_stiffness, indentation_for_force
+from jaxforce.world.contact import contact_stiffness, indentation_for_force
 
 
 def test_no_contact_no_force():

@@ -1,11 +1,11 @@
-"""The vectorisable float64 log and power of jaxforce._fastmath."""
+"""The vectorisable float64 log and power of jaxforce._xla.fastmath."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxforce._fastmath import log_positive, pow_positive
+from jaxforce._xla.fastmath import log_positive, pow_positive
 
 
 def _ulp_error(got, want):

@@ -76,7 +76,7 @@ def test_manifest_has_config_seed_versions():
 
 def test_params_spec_name_prefix(tmp_path):
     from jaxforce.io import load_params_spec, split_params_spec
-    from jaxforce.sweep import params_files_from_paths
+    from jaxforce.sweep.legacy import params_files_from_paths
 
     assert split_params_spec("proposed=a/b.json") == ("proposed", "a/b.json")
     assert split_params_spec("a/b.json") == (None, "a/b.json")

@@ -2,7 +2,7 @@ import jax
 import numpy as np
 
 import jaxforce as jf
-from jaxforce.metrics import error_stats
+from jaxforce.analysis.metrics import error_stats
 
 
 def test_zero_effort_share_is_zero_not_nan():

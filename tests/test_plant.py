@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import jaxforce as jf
-from jaxforce import plant as P
+from jaxforce.world import plant as P
 
 
 def _smooth_plant():

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import jaxforce as jf
-from jaxforce.sensors import amplifier_update, measure_force, measure_position
+from jaxforce.world.sensors import amplifier_update, measure_force, measure_position
 
 
 def test_force_noise_scale_and_seed():

@@ -157,7 +157,7 @@ def test_effort_window_is_first_five_seconds():
 def test_u_n_star_is_the_ideal_input_of_eq12(preset):
     # eq. 12 evaluated term by term on the recorded true state: b u_n* = m x'' + c x' + k x + f_n, with
     # x'' from the plant's own eq. 1 (the simulator uses the equivalent b q(u) - F)
-    from jaxforce import plant as plant_mod
+    from jaxforce.world import plant as plant_mod
 
     w = jf.world(preset)
     p = w.plant
@@ -279,7 +279,7 @@ def test_rk4_matches_tight_reference_integration_with_replayed_inputs():
     sample agrees with scipy's solve_ivp (rtol 1e-10, max step Ts/5) to about 1e-7 N."""
     from scipy.integrate import solve_ivp
 
-    from jaxforce import plant as P
+    from jaxforce.world import plant as P
 
     w = jf.world("ideal")
     n = 1000
@@ -307,7 +307,7 @@ def test_rk4_matches_tight_reference_integration_with_replayed_inputs():
 
 
 def test_missing_fast_loop_flag_warns_once(tmp_path):
-    """A script that forgets jaxforce.xla_env.apply() is told why its CPU runs are slow (once)."""
+    """A script that forgets jaxforce._xla.flags.apply() is told why its CPU runs are slow (once)."""
     import os
     import subprocess
     import sys
@@ -327,5 +327,5 @@ def test_missing_fast_loop_flag_warns_once(tmp_path):
     run = lambda env, prefix="": subprocess.run([sys.executable, "-c", prefix + code], env=env, capture_output=True,
                                                 text=True, check=True).stdout.split()[-1]
     assert run(base) == "1"
-    assert run(base, "import jaxforce.xla_env as e; e.apply()\n") == "0"
+    assert run(base, "import jaxforce._xla.flags as e; e.apply()\n") == "0"
     assert run({**base, "JAXFORCE_FAST_CPU_LOOPS": "0"}) == "0"

@@ -114,7 +114,7 @@ def test_csv_round_trip(tmp_path, table_whole):
 SHARDED = r"""
 import sys
 import numpy as np
-from jaxforce.cli import main
+from jaxforce.cli.main import main
 rc = main(sys.argv[1:])
 import jax
 assert len(jax.devices()) == 2, jax.devices()
@@ -281,14 +281,14 @@ def test_grouped_chunk_equals_vmap():
     np.testing.assert_allclose(np.asarray(grouped["sum_e2"]), np.asarray(plain["sum_e2"]), rtol=1e-12, atol=0)
     np.testing.assert_array_equal(np.asarray(grouped["code"]), np.asarray(plain["code"]))
     # One CPU device on a machine with more cores: plain vmap (XLA spreads its kernels over the cores).
-    from jaxforce.xla_env import usable_cores
+    from jaxforce._xla.flags import usable_cores
 
     expected = S.CPU_MAP_BATCH if len(jax.local_devices()) >= usable_cores() else 0
     assert S._map_batch() == expected
 
 
 def test_sweep_bench_reports_the_median_run(tmp_path):
-    from jaxforce import sweep_bench
+    from jaxforce.sweep import bench as sweep_bench
 
     runs = [{"sims_per_s": v, "run": i} for i, v in enumerate((300.0, 100.0, 200.0))] + [{"error": "boom"}]
     med = sweep_bench._median_run(runs)
@@ -297,12 +297,12 @@ def test_sweep_bench_reports_the_median_run(tmp_path):
     assert med["n_runs"] == 4 and med["n_failed_runs"] == 1
     # End to end on a tiny size: every target configuration once, one scaling point.
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    cmd = [sys.executable, "-m", "jaxforce.sweep_bench", "--quick", "--n", "16", "--repeats", "1", "--sizes", "4",
+    cmd = [sys.executable, "-m", "jaxforce.sweep.bench", "--quick", "--n", "16", "--repeats", "1", "--sizes", "4",
            "--out", str(tmp_path)]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     rep = json.loads((tmp_path / "sweep_bench.json").read_text())
-    from jaxforce.xla_env import cpu_has_avx512
+    from jaxforce._xla.flags import cpu_has_avx512
 
     wide = cpu_has_avx512()  # then the two float64 sweeps also run with XLA's default vector width
     assert len(rep["targets"]) == (7 if wide else 5) and len(rep["scaling"]) == 1

@@ -43,7 +43,7 @@ def _hurwitz():
     if fn is None:  # before the lead exports it
         import importlib
 
-        fn = importlib.import_module("jaxforce.stability").hurwitz
+        fn = importlib.import_module("jaxforce.analysis.stability").hurwitz
     return fn
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import jaxforce as jf
-from jaxforce._unrolled import RUNS_MINOR_MAX, computed_once, dot_last, dot_stored, runs_minor, sum_last
+from jaxforce._xla.layout import RUNS_MINOR_MAX, computed_once, dot_last, dot_stored, runs_minor, sum_last
 
 
 def test_sums_and_predicate_equal_the_plain_forms():
@@ -76,7 +76,7 @@ def _carried_weight_layouts(f, args, runs: int) -> set[str]:
 def test_simulation_carries_a_groups_weights_runs_minor(monkeypatch):
     # The hint reaches the compiled loop: a sweep group's carried (32, 28) RBF weights are stored
     # runs-minor ({0,1}); without the hint XLA keeps them row-major. Same values either way.
-    from jaxforce.sweep import CPU_MAP_BATCH
+    from jaxforce.sweep.legacy import CPU_MAP_BATCH
 
     assert CPU_MAP_BATCH <= RUNS_MINOR_MAX, "the sweep runner's CPU groups must get the layout hint"
     f, args = _group(CPU_MAP_BATCH)

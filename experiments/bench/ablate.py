@@ -20,10 +20,10 @@ vmap's own rule, ``(runs, 28)`` arrays, instead of :func:`jaxforce.controllers.r
 rule; the four ``rbf_*`` variants all use vmap's own batching), ``plant_unstacked`` (RK4 on the ``PlantState`` pytree, three
 arrays per stage) and ``library_log`` (the general power with XLA's float64
 ``log``; differs from base only with ``--swept-nu``) and ``keep_recomputed``
-(no :func:`jaxforce._unrolled.computed_once` hint on the status predicate) and ``contact_recomputed``
+(no :func:`jaxforce._xla.layout.computed_once` hint on the status predicate) and ``contact_recomputed``
 (each substep's first RK4 stage evaluates the contact force again instead of taking the one the
 previous substep computed for the amplifier: five Hunt-Crossley evaluations per substep, not four)
-and ``carry_runs_first`` (no :func:`jaxforce._unrolled.runs_minor` layout hint on the loop's carry:
+and ``carry_runs_first`` (no :func:`jaxforce._xla.layout.runs_minor` layout hint on the loop's carry:
 XLA keeps a small batch's carried ``(runs, 28)`` RBF weights row-major) and ``finite_test_runs_first``
 (the finiteness test of the new state without that hint: XLA transposes the new weights back for it).
 """
@@ -69,8 +69,8 @@ def _patch(name: str):
     import jax.numpy as jnp
     import numpy as np
 
-    from jaxforce import contact, plant
-    from jaxforce._unrolled import dot_last, dot_stored, sum_last
+    from jaxforce.world import contact, plant
+    from jaxforce._xla.layout import dot_last, dot_stored, sum_last
     from jaxforce.controllers import learning, rbfnn
 
     sim = sys.modules["jaxforce.simulate"]
@@ -267,7 +267,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.n < 1 or a.steps < 1 or a.repeats < 1 or min(a.map_batch) < 0:
         ap.error("--n, --steps and --repeats must be >= 1, --map-batch >= 0")
-    from jaxforce.xla_env import apply
+    from jaxforce._xla.flags import apply
 
     apply()
     import jax

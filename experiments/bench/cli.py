@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from jaxforce.sweep import CPU_MAP_BATCH
+from jaxforce.sweep.legacy import CPU_MAP_BATCH
 
 from .report import run_benchmark
 
@@ -33,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--chunk", type=int, default=CPU_MAP_BATCH,
                         help=f"runs per chunk in the lax.map batched variant (default {CPU_MAP_BATCH}: the sweep "
-                             "runner's group size, jaxforce.sweep.CPU_MAP_BATCH)")
+                             "runner's group size, jaxforce.sweep.legacy.CPU_MAP_BATCH)")
     parser.add_argument("--name", default="bench", help="basename of the output files")
 
 

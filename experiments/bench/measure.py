@@ -396,8 +396,8 @@ def group_flops(cfg: dict) -> dict:
     """
     jax, jf, ctrl, params, world, ref = _setup(cfg)
     jnp = jax.numpy
-    from jaxforce import plant as plant_mod
-    from jaxforce.contact import contact_force, static_exponent
+    from jaxforce.world import plant as plant_mod
+    from jaxforce.world.contact import contact_force, static_exponent
     from jaxforce.controllers.base import Measurement, RefSample
 
     mem = world.membrane
@@ -463,9 +463,9 @@ def run_group(group: str, cfg: dict, *, fast: bool = True, n_devices: int = 1, v
               timeout: float = 1800) -> dict:
     """Run one group in a fresh worker process with the given XLA flags; returns its JSON result.
 
-    ``vector_width``: as in :func:`jaxforce.xla_env.xla_flags` (None: the entry points' choice).
+    ``vector_width``: as in :func:`jaxforce._xla.flags.xla_flags` (None: the entry points' choice).
     """
-    from jaxforce.xla_env import xla_flags
+    from jaxforce._xla.flags import xla_flags
 
     env = dict(os.environ)
     env["XLA_FLAGS"] = xla_flags(fast=fast, n_devices=n_devices, vector_width=vector_width)

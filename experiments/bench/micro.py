@@ -90,7 +90,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.lanes < 1 or a.iterations < 1 or a.repeats < 1:
         ap.error("--lanes, --iterations and --repeats must be >= 1")
-    from jaxforce.xla_env import apply
+    from jaxforce._xla.flags import apply
 
     apply()
     import jax

@@ -7,7 +7,7 @@ import os
 import platform
 from pathlib import Path
 
-from jaxforce.xla_env import cpu_has_avx512, xla_flags
+from jaxforce._xla.flags import cpu_has_avx512, xla_flags
 from .measure import DGEMM_N, run_group
 
 # Targets of issues 2 and 6 (see docs/performance.md).

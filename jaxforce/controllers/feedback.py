@@ -16,7 +16,7 @@ class FeedbackGains:
 
     Property 1 needs ``s^2 + k_mu s + k_beta`` Hurwitz with ``k_mu = (1 + mu)/alpha``
     and ``k_beta = beta/alpha``; with ``alpha > 0`` that is ``mu > -1`` and
-    ``beta > 0`` (checked by :func:`jaxforce.stability.hurwitz`, not here, so that
+    ``beta > 0`` (checked by :func:`jaxforce.analysis.stability.hurwitz`, not here, so that
     a user may still simulate unstable gains on purpose).
 
     Attributes:

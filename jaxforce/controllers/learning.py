@@ -22,7 +22,7 @@ import numpy as np
 from jax import Array
 
 from .._pytree import pytree
-from ..lyapunov import solve_lyapunov
+from .lyapunov import solve_lyapunov
 from ..validation import check_range
 from .base import ControlAux, Measurement, RefSample, make_aux
 from .feedback import FeedbackGains, error_model, u_feedback
@@ -107,7 +107,7 @@ class LearningController:
 
     def check(self, p: LearningParams) -> None:
         """Refuse gains that fail the Hurwitz test of Property 1 (``ParameterError``)."""
-        from ..stability import check_hurwitz
+        from ..analysis.stability import check_hurwitz
 
         check_hurwitz(p.gains)
 

@@ -59,7 +59,7 @@ import numpy as np
 from jax import Array
 
 from .._pytree import pytree
-from ..contact import safe_pow
+from ..world.contact import safe_pow
 from ..validation import ParameterError, _concrete, check_range
 from .base import ControlAux, Measurement, RefSample, make_aux
 from .signals import FilterParams, FrontState, front_init, front_update

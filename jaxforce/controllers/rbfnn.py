@@ -17,7 +17,7 @@ import numpy as np
 from jax import Array
 
 from .._pytree import pytree
-from .._unrolled import dot_stored
+from .._xla.layout import dot_stored
 from ..validation import ParameterError, check_range
 
 
@@ -136,7 +136,7 @@ def _step_jvp(Ts, primals, tangents):
 def step(p: RBFParams, w: Array, chi: Array, s: Array, Ts: float) -> tuple[Array, Array]:
     """``u_NN = w . phi(chi)`` (eq. 18) and the learning step of eq. 24: ``(u_NN, w_new)``.
 
-    One run: :func:`features`, :func:`jaxforce._unrolled.dot_stored` and
+    One run: :func:`features`, :func:`jaxforce._xla.layout.dot_stored` and
     :func:`learn`. Under ``jax.vmap`` a batching rule
     (``jax.custom_batching.custom_vmap``) does the same arithmetic with the
     runs on the *minor* axis, ``(n + 1, runs)``: vmap's own rule puts them
@@ -144,7 +144,7 @@ def step(p: RBFParams, w: Array, chi: Array, s: Array, Ts: float) -> tuple[Array
     a remainder and reads the weights as stride-28 columns for the sum.
     The weights are transposed in and out; in a small batch the simulation
     asks XLA to store its carried ``(runs, n + 1)`` weights runs-minor too
-    (:func:`jaxforce._unrolled.runs_minor`), so that those transposes are
+    (:func:`jaxforce._xla.layout.runs_minor`), so that those transposes are
     contiguous reads; in a larger one XLA keeps them row-major and fuses the
     transposes into the kernels that read them.
     Same results bit for bit; 1.04-1.10x per batched run-step in a sweep

@@ -31,19 +31,19 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from . import plant as plant_mod
-from .contact import contact_force, indentation_for_force
-from .controllers.base import RefSample
-from .controllers.feedback import FeedbackGains, error_model
-from .controllers.learning import LearningController, LearningParams
-from .drive import Drive
-from .lyapunov import solve_lyapunov
+from ..world import plant as plant_mod
+from ..world.contact import contact_force, indentation_for_force
+from ..controllers.base import RefSample
+from ..controllers.feedback import FeedbackGains, error_model
+from ..controllers.learning import LearningController, LearningParams
+from ..world.drive import Drive
+from ..controllers.lyapunov import solve_lyapunov
 from .metrics import from_accumulators
-from .simulate import control_period
-from .plant import BoucWen, Friction
-from .sensors import Sensors
-from .validation import ParameterError
-from .world import World
+from ..simulate import control_period
+from ..world.plant import BoucWen, Friction
+from ..world.sensors import Sensors
+from ..validation import ParameterError
+from ..world.presets import World
 
 
 def hurwitz(gains: FeedbackGains):

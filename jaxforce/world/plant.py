@@ -15,10 +15,10 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from ._pytree import pytree, static_field
+from .._pytree import pytree, static_field
 from .contact import Membrane, contact_force
 from .drive import Drive
-from .validation import check_choice, check_range
+from ..validation import check_choice, check_range
 
 FRICTION_MODELS = ("stribeck", "lugre")
 

@@ -32,11 +32,11 @@ import sys
 import time
 from pathlib import Path
 
-from .xla_env import cpu_has_avx512, preferred_vector_width
+from .._xla.flags import cpu_has_avx512, preferred_vector_width
 
 
 def _worker(a: argparse.Namespace) -> dict:
-    from .xla_env import apply
+    from .._xla.flags import apply
 
     apply(n_devices=a.host_devices or 1, vector_width=a.vector_width)
     import resource
@@ -44,7 +44,7 @@ def _worker(a: argparse.Namespace) -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", a.dtype == "float64")
-    from . import sweep as S
+    from .. import sweep as S
 
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     cfg = S.SweepConfig(
@@ -100,7 +100,7 @@ def _width_label(width: int | None) -> str:
 def _spawn(n: int, dtype: str, devices: int, duration: float, chunk: int, controller: str, fixed_nu: bool = False,
            vector_width: int | None = None) -> dict:
     cmd = [
-        sys.executable, "-m", "jaxforce.sweep_bench", "--worker", "--n", str(n), "--dtype", dtype,
+        sys.executable, "-m", "jaxforce.sweep.bench", "--worker", "--n", str(n), "--dtype", dtype,
         "--host-devices", str(devices), "--duration", str(duration), "--chunk-size", str(chunk),
         "--controller", controller,
     ]
@@ -187,7 +187,7 @@ HEADER = (
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m jaxforce.sweep_bench", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m jaxforce.sweep.bench", description=__doc__.splitlines()[0])
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--n", type=int, default=4096)
     ap.add_argument("--dtype", default="float64", choices=("float64", "float32"))

@@ -129,7 +129,7 @@ def warn_if_slow_cpu_loops() -> None:
 
     warnings.warn(
         "jaxforce: JAX's CPU backend started without the fast-loop XLA flag, so a closed-loop "
-        "simulation runs ~5x slower. Call jaxforce.xla_env.apply() before the first JAX computation, "
+        "simulation runs ~5x slower. Call jaxforce._xla.flags.apply() before the first JAX computation, "
         f"or export XLA_FLAGS={FAST_CPU_FLAGS} (JAXFORCE_FAST_CPU_LOOPS=0 silences this warning).",
         SlowCPULoopWarning, stacklevel=3)
 

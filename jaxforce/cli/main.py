@@ -12,16 +12,16 @@ import importlib
 import sys
 
 SUBCOMMANDS = {
-    "simulate": ("jaxforce._cli_simulate", "simulate one closed-loop run, print metrics, write results and a plot"),
+    "simulate": ("jaxforce.cli.simulate", "simulate one closed-loop run, print metrics, write results and a plot"),
     "experiment": ("experiments.cli", "reproduce the paper's experiments (Tables I-II, effort, Figs. 6-13)"),
     "tune": ("tuning.cli", "tune controller gains by gradient descent through the simulator"),
-    "sweep": ("jaxforce._cli_sweep", "batch robustness sweep over world and controller parameters"),
+    "sweep": ("jaxforce.cli.sweep", "batch robustness sweep over world and controller parameters"),
     "bench": ("experiments.bench.cli", "benchmark jaxforce against a compiled reference implementation"),
 }
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .xla_env import apply
+    from .._xla.flags import apply
 
     # Before any JAX computation: compile each scalar closed loop into one CPU kernel
     # (see jaxforce/xla_env.py; JAXFORCE_FAST_CPU_LOOPS=0 turns it off).
@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
-    from .validation import ParameterError
+    from ..validation import ParameterError
 
     try:
         return int(modules[args.command].run(args) or 0)

@@ -12,8 +12,8 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from ._pytree import pytree
-from .validation import check_range
+from .._pytree import pytree
+from ..validation import check_range
 
 
 def quantize(y: Array, step: Array) -> Array:

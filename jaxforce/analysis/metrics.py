@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from .simulate import Accumulators, SimResult, Trajectory
+from ..simulate import Accumulators, SimResult, Trajectory
 
 PAPER_PEAK = 0.2  # N, the reference's maximum, for MaxAE in %
 

@@ -11,12 +11,12 @@ Presets (spec section 3):
 
 from __future__ import annotations
 
-from ._pytree import pytree, static_field
+from .._pytree import pytree, static_field
 from .contact import Membrane, membrane
 from .drive import Drive
 from .plant import Friction, Plant
 from .sensors import Sensors
-from .validation import ParameterError, check_int, check_range
+from ..validation import ParameterError, check_int, check_range
 
 
 @pytree
@@ -84,3 +84,12 @@ def world(preset: str = "default", membrane_preset: str = "single_layer", **over
         raise ParameterError(f"world preset {preset!r} is unknown; allowed: {sorted(WORLD_PRESETS)}")
     w = WORLD_PRESETS[preset]().replace(membrane=membrane(membrane_preset))
     return w.replace(**overrides) if overrides else w
+
+
+TISSUE_BOX: dict[str, tuple[float, float, bool]] = {
+    "membrane.lam": (5e3, 1e5, True),
+    "membrane.a_hc": (5.0, 100.0, True),
+    "membrane.nu": (1.2, 1.9, False),
+}
+"""The spec's plausible tissue ranges, ``path: (lo, hi, log-uniform)``: stiffness ``lam`` in N/m^nu,
+Hunt-Crossley damping ratio ``a_hc`` in s/m (``gamma = 1.5 a_hc lam``), exponent ``nu`` (docs/model.md)."""

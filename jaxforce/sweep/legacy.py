@@ -53,9 +53,9 @@ from typing import Any, Iterable, NamedTuple, Sequence
 
 import numpy as np
 
-from ._pytree import to_dict
-from .io import atomic_savez
-from .validation import ParameterError
+from .._pytree import to_dict
+from ..io import atomic_savez
+from ..validation import ParameterError
 
 METRIC_FIELDS = (
     "rmse", "mae", "maxae", "maxae_pct", "effort_nn", "effort_s", "nn_share",
@@ -319,7 +319,7 @@ def load_config(path: str | os.PathLike, **overrides: Any) -> SweepConfig:
 
     ``overrides`` replace top-level fields afterwards (the CLI's flags).
     """
-    from .io import read_mapping
+    from ..io import read_mapping
 
     p = Path(path)
     return config_from_dict(read_mapping(p, "sweep config"), where=p.name, **overrides)
@@ -413,8 +413,8 @@ def _leaf_paths(obj: Any, prefix: str = "") -> list[str]:
 
 def sweepable(params: Any = None) -> list[str]:
     """The parameter paths a sweep accepts (world, derived, reference, ``params.*`` of ``params``)."""
-    from .reference import Reference
-    from .world import World
+    from ..reference import Reference
+    from ..world.presets import World
 
     names = _leaf_paths(World()) + list(DERIVED) + ["reference." + p for p in _leaf_paths(Reference())]
     if params is not None:
@@ -674,12 +674,12 @@ def plan(config: SweepConfig, *, n_devices: int | None = None) -> SweepPlan:
     """
     import jax
 
-    from . import io as io_mod
-    from .controllers import controller as get_controller
-    from .reference import Reference
-    from .simulate import SimOptions, n_steps_for
-    from .validation import check_choice, check_int, check_range
-    from .world import world as make_world
+    from .. import io as io_mod
+    from ..controllers import controller as get_controller
+    from ..reference import Reference
+    from ..simulate import SimOptions, n_steps_for
+    from ..validation import check_choice, check_int, check_range
+    from ..world.presets import world as make_world
 
     cfg = config
     check_choice("SweepConfig", "dtype", cfg.dtype, ("float32", "float64"))
@@ -765,7 +765,7 @@ def _round_up(n: int, m: int) -> int:
 
 def _validate_values(design: Design, targets, world, reference, ctrls, x0) -> None:
     """Range-check the design by building concrete objects at the extreme points of every axis."""
-    from .validation import check_range
+    from ..validation import check_range
 
     for t, col in zip(targets, design.values.T):
         if t.name == "membrane.a_hc":
@@ -836,7 +836,7 @@ def _map_batch() -> int:
     """
     import jax
 
-    from .xla_env import usable_cores
+    from .._xla.flags import usable_cores
 
     cpu = jax.devices()[0].platform == "cpu"
     return CPU_MAP_BATCH if cpu and len(jax.local_devices()) >= usable_cores() else 0
@@ -858,8 +858,8 @@ class _ChunkRunner:
         import jax
         from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-        from .metrics import from_accumulators
-        from .simulate import simulate
+        from ..analysis.metrics import from_accumulators
+        from ..simulate import simulate
 
         targets, world, ref, x0 = p.targets, p.world, p.reference, p.config.x0
         n_steps, options = p.n_steps, p.options
@@ -1012,7 +1012,7 @@ def run_sweep(
     out = None
     lead = jax.process_index() == 0
     if out_dir is not None:
-        from .io import ensure_writable_dir
+        from ..io import ensure_writable_dir
 
         out = ensure_writable_dir(out_dir)
     design, B = p.design, p.chunk_size
@@ -1105,7 +1105,7 @@ def point_table(p: SweepPlan, results: dict[str, dict[str, np.ndarray]]) -> dict
     the metrics (NaN where the run diverged), ``hurwitz`` (1/0, -1 where the controller has no
     feedback gains), ``status`` (``ok``/``diverged``), ``status_code``, ``diverged_step`` (-1 if ok)
     and ``reason``."""
-    from .simulate import OK, STATUS_NAMES
+    from ..simulate import OK, STATUS_NAMES
 
     cols: dict[str, list] = {}
     n = p.design.n
@@ -1131,7 +1131,7 @@ def point_table(p: SweepPlan, results: dict[str, dict[str, np.ndarray]]) -> dict
 
 def _hurwitz_column(p: SweepPlan, params: Any) -> np.ndarray:
     """Property 1 per point, vectorised over the design's controller-parameter columns."""
-    from .stability import hurwitz
+    from ..analysis.stability import hurwitz
 
     n = p.design.n
     gains = getattr(params, "gains", None)
@@ -1227,7 +1227,7 @@ def write_csv(path: str | os.PathLike, table: dict[str, np.ndarray]) -> None:
     fmt = [(lambda v: repr(float(v))) if np.asarray(c).dtype.kind == "f" else str for c in cols]
     for i in range(len(cols[0]) if cols else 0):
         w.writerow([f(c[i]) for f, c in zip(fmt, cols)])
-    from .io import atomic_write_text
+    from ..io import atomic_write_text
 
     atomic_write_text(path, buf.getvalue())
 
@@ -1276,7 +1276,7 @@ def load_table(path: str | os.PathLike) -> dict[str, np.ndarray]:
 
 def write_outputs_to(r: SweepResult, out: Path) -> list[Path]:
     """Write ``points.csv`` (up to :data:`CSV_MAX_ROWS` rows), ``points.npz``, ``summary.json``, ``summary.txt``, heatmaps and ``manifest.json``."""
-    from .io import atomic_write_text, manifest, write_json
+    from ..io import atomic_write_text, manifest, write_json
 
     p = r.plan
     written = []
@@ -1417,7 +1417,7 @@ def _cells(x, y, z, ok, log, bins):
 def params_files_from_paths(paths: Iterable[str | os.PathLike]) -> tuple[tuple[str, str], ...]:
     """``((controller, path), ...)`` for ``[NAME=]FILE`` parameter arguments, each keyed by the controller
     its file names (``NAME=``, as in ``jaxforce experiment``, insists on that controller)."""
-    from .io import load_params_spec
+    from ..io import load_params_spec
 
     out = []
     for spec in paths:

@@ -31,8 +31,8 @@ def run(args: argparse.Namespace) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", args.dtype == "float64")
-    from .io import ensure_writable_dir
-    from .runs import SimulateConfig, metrics_table, run_simulation, save_run
+    from ..io import ensure_writable_dir
+    from ..runs import SimulateConfig, metrics_table, run_simulation, save_run
 
     fields = SimulateConfig.__dataclass_fields__
     cfg = SimulateConfig(**{k: v for k, v in vars(args).items() if k in fields})

@@ -81,20 +81,20 @@ def _start_jax(args: argparse.Namespace, dtype: str):
 
 def run(args: argparse.Namespace) -> int:
     if args.bench:
-        from . import sweep_bench
+        from ..sweep import bench as sweep_bench
 
         return sweep_bench.main(["--quick"] if args.bench_quick else [])
-    from .xla_env import apply, usable_cores
+    from .._xla.flags import apply, usable_cores
 
     n_dev = args.host_devices
     if n_dev is None and "--xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
         n_dev = usable_cores()  # one host device per core: the work is split over all of them
     if n_dev and n_dev > 1 and not apply(n_devices=n_dev) and args.host_devices:
         print("jaxforce sweep: warning: JAX already started; --host-devices has no effect", file=sys.stderr)
-    from . import sweep
+    from .. import sweep
 
     if args.list_params:
-        from .controllers import controller
+        from ..controllers import controller
 
         names = args.controllers or ["proposed"]
         for n in names:

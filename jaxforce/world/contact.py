@@ -10,9 +10,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from ._fastmath import pow_positive
-from ._pytree import pytree
-from .validation import ParameterError, check_range
+from .._xla.fastmath import pow_positive
+from .._pytree import pytree
+from ..validation import ParameterError, check_range
 
 
 def safe_pow(x: Array, p: Array) -> Array:

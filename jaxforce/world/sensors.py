@@ -5,9 +5,9 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jax import Array
 
-from ._pytree import pytree, static_field
+from .._pytree import pytree, static_field
 from .drive import quantize
-from .validation import check_range
+from ..validation import check_range
 
 
 @pytree

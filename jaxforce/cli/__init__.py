@@ -1,0 +1,3 @@
+"""Command-line interface: ``jaxforce COMMAND``; one module per command, imported only when used."""
+
+from .main import main

@@ -1,0 +1,10 @@
+"""The simulated world: USM plant (eq. 1), Hunt-Crossley contact (eq. 2), drive, sensors, presets.
+
+See docs/model.md for the equations, parameters, units and presets.
+"""
+
+from .contact import MEMBRANES, Membrane, contact_force, membrane
+from .drive import Drive
+from .plant import BoucWen, Friction, Plant, PlantState
+from .presets import TISSUE_BOX, WORLD_PRESETS, World, world
+from .sensors import Sensors
