@@ -68,7 +68,7 @@ def main(argv=None) -> int:
 
     # Stage 1: u_F gains only.
     grid = list(itertools.product([2.0, 5.0, 10.0, 15.0, 25.0, 40.0, 60.0], [0.003, 0.01, 0.03], [100.0, 300.0, 1000.0, 3000.0]))
-    ff = jf.LearningController(use_nn=False, use_smc=False)
+    ff = jf.compose(jf.Feedback(), name="feedback")
     idx = np.arange(len(grid))
     G = jnp.asarray(grid)
     res = _eval(jf, ff, lambda i: base.replace(gains=jf.FeedbackGains(G[i, 0], G[i, 1], G[i, 2])), idx)

@@ -9,16 +9,21 @@ from .world.contact import MEMBRANES, Membrane, contact_force, membrane, safe_po
 from .controllers import (
     ControlAux,
     FeedbackGains,
+    Composed,
+    Feedback,
     FilterParams,
-    LearningController,
     LearningParams,
     Measurement,
+    RBFNN,
     RBFParams,
     RefSample,
+    SMC,
     SMCParams,
+    compose,
     controller,
     controller_names,
     grid_centres,
+    register as register_controller,
 )
 from .controllers import MFITSMC, PIDDOB, MFITSMCParams, PIDDOBParams, tde_factor, tde_stable  # baselines
 from .world.drive import Drive, drive_output
@@ -43,7 +48,8 @@ from .world.presets import WORLD_PRESETS, World, world
 __version__ = "0.1.0"
 
 from .analysis.metrics import Metrics, as_dict as metrics_dict, from_accumulators, metrics  # noqa: E402
-from .analysis.stability import StabilityReport, check_hurwitz, hurwitz, stability_report  # noqa: E402
+from .controllers import check_hurwitz, hurwitz  # noqa: E402
+from .analysis.stability import StabilityReport, stability_report  # noqa: E402
 from .sweep.legacy import (  # noqa: E402
     Axis,
     Range,

@@ -27,7 +27,7 @@ import numpy as np
 from jax import Array
 
 from .world import plant as plant_mod
-from ._xla.layout import computed_once, runs_minor
+from ._xla.hints import active as hints_active, loop_hints
 from .world.contact import contact_force, static_exponent
 from .controllers.base import Controller, Measurement, RefSample
 from .world.drive import drive_output
@@ -196,12 +196,9 @@ def _update_acc(acc: Accumulators, live: Array, t, e, F, u, aux, u_n_star, windo
     )
 
 
-def _finite(tree) -> Array:
-    # Each leaf tested in the runs-minor layout of a small batch (the RBF weights are computed in it):
-    # without the hint XLA transposed the new weights back to (runs, 28) for the test
-    # (docs/performance.md, item 16).
-    leaves = jax.tree_util.tree_leaves(tree)
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(runs_minor(l))) for l in leaves]))
+def _finite(tree, leaf=lambda x: x) -> Array:
+    """Whether every leaf of ``tree`` is finite (``leaf``: the batch runner's layout hint, else identity)."""
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf(l))) for l in jax.tree_util.tree_leaves(tree)]))
 
 
 class Period(NamedTuple):
@@ -255,10 +252,10 @@ def control_period(controller, params, world: World, mem, ps, amp, cs, queue, re
     return Period(meas, u, u_app, u_drv, aux, ps_new, amp_new, cs_new, queue_new, F_new)
 
 
-@jax.jit(static_argnames=("controller", "n_steps", "options", "nu_static"))
+@jax.jit(static_argnames=("controller", "n_steps", "options", "nu_static", "hints"))
 def _simulate(
     controller, params, world: World, reference: Reference, noise, x0, *, n_steps: int, options: SimOptions,
-    nu_static: float | None = None,
+    nu_static: float | None = None, hints: bool = False,
 ):
     p, mem, sens = world.plant, world.membrane, world.sensors
     if nu_static is not None:
@@ -274,6 +271,7 @@ def _simulate(
     cs0 = controller.init(params)
     queue0 = jnp.zeros((world.delay,), dtype)
     status0 = Status(jnp.int32(OK), jnp.int32(-1))
+    H = loop_hints(hints)  # identities unless the batch runner switched them on (jaxforce._xla.hints)
 
     def body(carry, inp):
         ps, amp, cs, queue, acc, status = carry
@@ -292,20 +290,18 @@ def _simulate(
         F_new = per.F
 
         live = status.code == OK
-        finite = _finite((ps_new, u, cs_new))
+        finite = _finite((ps_new, u, cs_new), H.leaf)
         code = jnp.where(~finite, NONFINITE, jnp.where(jnp.abs(F_new) > options.force_limit, BOUND, OK))
         newly_bad = live & (code != OK)
         status_new = Status(
             jnp.where(newly_bad, code, status.code).astype(jnp.int32),
             jnp.where(newly_bad, k, status.step).astype(jnp.int32),
         )
-        keep = computed_once(live & ~newly_bad)  # needed by every carried output: compute it once
+        keep = H.stored(live & ~newly_bad)
         sel = lambda new, old: jax.tree_util.tree_map(lambda a_, b_: jnp.where(keep, a_, b_), new, old)
         acc_new = _update_acc(acc, live, t, F_d - F_true, F_true, u, aux, u_n_star, options.effort_window)
-        carry_new = (sel(ps_new, ps), sel(amp_new, amp), sel(cs_new, cs), sel(queue_new, queue), acc_new, status_new)
-        # Stored with the runs on the minor axis in a small vmapped batch (a sweep group): the RBF
-        # step reads and writes the carried weights in that layout (jaxforce._xla.layout.runs_minor).
-        carry_new = jax.tree_util.tree_map(runs_minor, carry_new)
+        carry_new = H.carry((sel(ps_new, ps), sel(amp_new, amp), sel(cs_new, cs), sel(queue_new, queue), acc_new,
+                             status_new))
         out = None
         if options.record:
             out = Trajectory(
@@ -339,6 +335,7 @@ def simulate(
     options: SimOptions = SimOptions(),
     allow_unstable: bool = False,
     noise: Array | None = None,
+    hints: bool | None = None,
 ) -> SimResult:
     """Simulate the closed loop.
 
@@ -367,6 +364,8 @@ def simulate(
         stability test (Hurwitz) instead of refusing them.
       noise: ``(n_steps,)`` standard-normal noise samples to use instead of
         drawing them from ``key`` (for replay and reference comparisons).
+      hints: XLA:CPU layout hints for batched loops (same values; see
+        :mod:`jaxforce._xla.hints`); default: as the batch runner set them.
 
     Returns:
       :class:`SimResult`.
@@ -389,7 +388,7 @@ def simulate(
         raise ParameterError(f"simulate: noise must have shape ({n_steps},); got {np.shape(noise)}")
     return _simulate(
         controller, params, world, reference, noise, x0, n_steps=n_steps, options=options,
-        nu_static=static_exponent(world.membrane.nu),
+        nu_static=static_exponent(world.membrane.nu), hints=hints_active() if hints is None else hints,
     )
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jaxforce as jf
-from jaxforce.controllers.learning import LearningController
+from jaxforce.controllers.compose import Composed
 from jaxforce.reference import paper_duration
 from jaxforce.simulate import NONFINITE
 from tests.helpers import assert_tree_allclose
@@ -67,12 +67,12 @@ def test_no_retrace_on_new_values():
     traces = []
 
     @dataclasses.dataclass(frozen=True)
-    class Counting(LearningController):
+    class Counting(Composed):
         def step(self, *a):
             traces.append(1)
             return super().step(*a)
 
-    c = Counting()
+    c = Counting(jf.controller("proposed").pieces)
     for mu, lam in ((10.0, 2e4), (12.0, 3e4), (7.0, 1.5e4)):
         p = P0.replace(gains=P0.gains.replace(mu=jnp.asarray(mu)))
         w = W0.replace(membrane=W0.membrane.replace(lam=jnp.asarray(lam)))
@@ -233,17 +233,17 @@ def test_divergence_is_reported_with_step_and_element():
     assert float(r.acc.n[1]) == step[1] + 1 and float(r.acc.n[0]) == N
 
 
-@pytest.mark.parametrize("runs", [4, 40])  # with and without the runs-minor layout hint (<= 32 runs)
-def test_nonfinite_rbf_weights_stop_their_run_only(runs):
+@pytest.mark.parametrize("runs,hints", [(4, False), (4, True), (40, False)])
+def test_nonfinite_rbf_weights_stop_their_run_only(runs, hints):
     # A NaN learning rate makes only the new RBF weights non-finite at step 0 (u uses the old,
     # zero weights): the finiteness test of the batched state must see it in that run alone.
     kappa = jnp.full((runs,), P0.rbf.kappa).at[1].set(jnp.nan)
     r = jax.vmap(lambda k: jf.simulate(CTRL, P0.replace(rbf=P0.rbf.replace(kappa=k)), W0, REF, n_steps=50,
-                                        options=jf.SimOptions(record=False)))(kappa)
+                                        options=jf.SimOptions(record=False), hints=hints))(kappa)
     code, step = np.asarray(r.status.code), np.asarray(r.status.step)
     assert code[1] == NONFINITE and step[1] == 0
     assert np.all(np.delete(code, 1) == 0) and np.all(np.delete(step, 1) == -1)
-    assert np.all(np.isfinite(np.asarray(r.ctrl_state.w)))  # the state is kept from before the step
+    assert np.all(np.isfinite(np.asarray(r.ctrl_state.pieces[1])))  # the RBF weights  # the state is kept from before the step
     one = jf.simulate(CTRL, P0, W0, REF, n_steps=50, options=jf.SimOptions(record=False))
     np.testing.assert_array_equal(np.asarray(r.acc.sum_e2)[0], np.asarray(one.acc.sum_e2))
 

@@ -90,13 +90,14 @@ def computed_once(pred: Array) -> Array:
     return jnp.sqrt(f) > 0.5
 
 
-RUNS_MINOR_MAX = 32
-"""Largest batch for which :func:`runs_minor` asks for the runs-minor layout (see there)."""
+MAX_GROUP = 32
+"""Largest vmapped group for which the batch runner switches the loop hints on: in one vmap of 4096
+runs a runs-minor carry was 6-17 % slower (docs/performance.md)."""
 
 
 def _runs_minor_rule(axis_size: int, in_batched, x: Array):
     (batched,) = in_batched
-    if batched and x.ndim >= 2 and axis_size <= RUNS_MINOR_MAX:
+    if batched and x.ndim >= 2:
         x = with_layout_constraint(x, Layout(tuple(range(1, x.ndim)) + (0,)))
     return x, batched
 

@@ -35,7 +35,8 @@ from ..world import plant as plant_mod
 from ..world.contact import contact_force, indentation_for_force
 from ..controllers.base import RefSample
 from ..controllers.feedback import FeedbackGains, error_model
-from ..controllers.learning import LearningController, LearningParams
+from ..controllers.compose import LearningParams, compose
+from ..controllers.feedback import Feedback, check_hurwitz, hurwitz
 from ..world.drive import Drive
 from ..controllers.lyapunov import solve_lyapunov
 from .metrics import from_accumulators
@@ -44,42 +45,6 @@ from ..world.plant import BoucWen, Friction
 from ..world.sensors import Sensors
 from ..validation import ParameterError
 from ..world.presets import World
-
-
-def hurwitz(gains: FeedbackGains):
-    """Property 1: is ``s^2 + k_mu s + k_beta`` Hurwitz (both roots in the open left half-plane)?
-
-    With ``k_mu = (1 + mu)/alpha`` and ``k_beta = beta/alpha`` a monic quadratic
-    is Hurwitz iff both coefficients are positive. Returns a bool, or a bool
-    array for batched gains.
-    """
-    mu, alpha, beta = (np.asarray(v, dtype=float) for v in (gains.mu, gains.alpha, gains.beta))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ok = (alpha > 0) & ((1.0 + mu) / alpha > 0) & (beta / alpha > 0)
-    return bool(ok) if ok.ndim == 0 else ok
-
-
-def check_hurwitz(gains: FeedbackGains) -> None:
-    """Raise :class:`ParameterError` unless the gains pass the Hurwitz test.
-
-    Skipped for traced gains (inside ``jit``/``vmap``/``grad``): the check is
-    for the concrete values a user passes in.
-    """
-    leaves = jax.tree_util.tree_leaves(gains)
-    if any(isinstance(l, jax.core.Tracer) for l in leaves):
-        return
-    ok = np.asarray(hurwitz(gains))
-    if np.all(ok):
-        return
-    idx = tuple(int(i) for i in np.argwhere(~ok)[0]) if ok.ndim else ()
-    mu, alpha, beta = (float(np.asarray(v, dtype=float)[idx] if np.ndim(v) else v) for v in (gains.mu, gains.alpha, gains.beta))
-    where = f" (batch element {idx})" if idx else ""
-    raise ParameterError(
-        f"gains mu={mu:g}, alpha={alpha:g}, beta={beta:g}{where} fail the Hurwitz test of Property 1 "
-        f"(need alpha > 0, mu > -1, beta > 0: k_mu = (1+mu)/alpha = {(1 + mu) / alpha:g}, "
-        f"k_beta = beta/alpha = {beta / alpha:g}); pass allow_unstable=True (CLI: --allow-unstable) "
-        "to simulate them anyway"
-    )
 
 
 def _linear_world(world: World) -> World:
@@ -312,7 +277,7 @@ def stability_report(
         rep.P, rep.lyap_residual, rep.lyap_tol = ly["P"].tolist(), ly["residual"], ly["residual_tol"]
         rep.P_symmetric, rep.P_posdef, rep.P_eig, rep.lambda_min_Q = (
             ly["symmetric"], ly["posdef"], ly["eigP"], ly["lambda_min_Q"])
-        lin_ctrl = LearningController(use_nn=False, use_smc=False)
+        lin_ctrl = compose(Feedback(), name="feedback")
         rep.notes.append("sampled-loop radius computed for the u_F part (learning/adaptive laws frozen)")
     else:
         lin_ctrl = controller

@@ -71,14 +71,41 @@ def make_aux(like: Array, **kw: Array) -> ControlAux:
 
 
 class Controller(Protocol):
-    """The interface every controller implements."""
+    """The interface every controller implements (register your own with :func:`jaxforce.register_controller`).
+
+    A controller object holds structure only (frozen, hashable: it is a static
+    argument of the jitted loop); parameters and state are pytrees.
+    """
 
     name: str
 
-    def default_params(self) -> Any: ...
+    def default_params(self) -> Any:
+        """The parameter pytree of the hand-tuned defaults."""
 
-    def init(self, params: Any) -> Any: ...
+    def check(self, params: Any) -> None:
+        """Raise :class:`jaxforce.ParameterError` for parameters the controller's static stability test refuses."""
+
+    def init(self, params: Any) -> Any:
+        """The initial state pytree."""
 
     def step(
         self, params: Any, state: Any, meas: Measurement, ref: RefSample, Ts: float
-    ) -> tuple[Array, Any, ControlAux]: ...
+    ) -> tuple[Array, Any, ControlAux]:
+        """``(u_k [V], new state, aux)`` from the samples of step k."""
+
+
+class Piece(Protocol):
+    """One term of a composed control law (:func:`jaxforce.controllers.compose.compose`).
+
+    Attributes:
+      name: the piece's name (``feedback``, ``rbfnn``, ``smc``).
+    """
+
+    name: str
+
+    def check(self, params: Any) -> None: ...
+
+    def init(self, params: Any) -> Any: ...
+
+    def step(self, params: Any, state: Any, ctx: Any, Ts: float) -> tuple[Array, Any, Any, dict[str, Array]]:
+        """``(term of u [V], new state, context for the next pieces, ControlAux fields)``."""

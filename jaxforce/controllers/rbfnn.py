@@ -8,16 +8,13 @@ space. ``phi_0 = 1`` is the threshold term (eq. 16).
 from __future__ import annotations
 
 import dataclasses
-import functools
 import itertools
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
 from .._pytree import pytree
-from .._xla.layout import dot_stored
 from ..validation import ParameterError, check_range
 
 
@@ -84,73 +81,32 @@ def learn(p: RBFParams, w: Array, phi: Array, s: Array, Ts: float) -> Array:
     return jnp.clip(w + Ts * p.kappa * s * phi, -p.w_max, p.w_max)
 
 
-def _step_plain(Ts: float, p: RBFParams, w: Array, chi: Array, s: Array) -> tuple[Array, Array]:
-    phi = features(p, chi)
-    return dot_stored(w, phi), learn(p, w, phi, s, Ts)
-
-
-def _runs_last(x: Array, batched: bool) -> Array:
-    """A batched array with its run axis (0) moved last; an unbatched one with a trailing axis of 1."""
-    x = jnp.asarray(x)
-    return jnp.moveaxis(x, 0, -1) if batched else x[..., None]
-
-
-def _features_runs_last(p: RBFParams, bp, chi: Array, runs: int) -> Array:
-    """:func:`features` of ``runs`` runs at once: ``chi`` ``(3, runs)``, result ``(n + 1, runs)``;
-    ``bp``: which fields of ``p`` are batched (their run axis first)."""
-    L = _runs_last
-    z = chi / L(p.scale, bp.scale)
-    ct = jnp.swapaxes(L(p.centres, bp.centres), 0, 1)  # (3, n, runs or 1)
-    d2 = jnp.square(z[0, None] - ct[0])
-    for j in range(1, ct.shape[0]):
-        d2 = d2 + jnp.square(z[j, None] - ct[j])
-    phi = jnp.broadcast_to(jnp.exp(-d2 / jnp.square(L(p.widths, bp.widths))), (ct.shape[1], runs))
-    return jnp.concatenate([jnp.ones_like(phi[:1]), phi])
-
-
-def _step_runs_last(Ts: float, axis_size: int, in_batched, p: RBFParams, w: Array, chi: Array, s: Array):
-    """The batched :func:`step`: the same arithmetic on ``(n + 1, runs)`` arrays (runs on the minor axis)."""
-    bp, bw, bchi, bs = in_batched
-    L = _runs_last
-    phi = _features_runs_last(p, bp, L(chi, bchi), axis_size)
-    wl = jnp.broadcast_to(L(w, bw), phi.shape)
-    u = jnp.sum(wl * phi, axis=0)
-    w_max = L(p.w_max, bp.w_max)
-    w_new = jnp.clip(wl + Ts * L(p.kappa, bp.kappa) * L(s, bs) * phi, -w_max, w_max)
-    return (u, jnp.moveaxis(w_new, -1, 0)), (True, True)
-
-
-@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
-def _step(Ts: float, p: RBFParams, w: Array, chi: Array, s: Array) -> tuple[Array, Array]:
-    fast = jax.custom_batching.custom_vmap(functools.partial(_step_plain, Ts))
-    fast.def_vmap(functools.partial(_step_runs_last, Ts))
-    return fast(p, w, chi, s)
-
-
-@_step.defjvp
-def _step_jvp(Ts, primals, tangents):
-    # Derivatives (and their batching) go through the plain formulation.
-    return jax.jvp(functools.partial(_step_plain, Ts), primals, tangents)
-
-
 def step(p: RBFParams, w: Array, chi: Array, s: Array, Ts: float) -> tuple[Array, Array]:
-    """``u_NN = w . phi(chi)`` (eq. 18) and the learning step of eq. 24: ``(u_NN, w_new)``.
+    """``u_NN = w . phi(chi)`` (eq. 18) and the learning step of eq. 24: ``(u_NN, w_new)``, V."""
+    phi = features(p, chi)
+    return jnp.sum(w * phi, axis=-1), learn(p, w, phi, s, Ts)
 
-    One run: :func:`features`, :func:`jaxforce._xla.layout.dot_stored` and
-    :func:`learn`. Under ``jax.vmap`` a batching rule
-    (``jax.custom_batching.custom_vmap``) does the same arithmetic with the
-    runs on the *minor* axis, ``(n + 1, runs)``: vmap's own rule puts them
-    first, ``(runs, n + 1)``, where XLA:CPU vectorises the 28-long rows with
-    a remainder and reads the weights as stride-28 columns for the sum.
-    The weights are transposed in and out; in a small batch the simulation
-    asks XLA to store its carried ``(runs, n + 1)`` weights runs-minor too
-    (:func:`jaxforce._xla.layout.runs_minor`), so that those transposes are
-    contiguous reads; in a larger one XLA keeps them row-major and fuses the
-    transposes into the kernels that read them.
-    Same results bit for bit; 1.04-1.10x per batched run-step in a sweep
-    group (docs/performance.md, item 14). Derivatives (``jvp``, ``grad``,
-    also batched) use the plain formulation through a custom JVP, so
-    gradients are unchanged.
+
+@dataclasses.dataclass(frozen=True)
+class RBFNN:
+    """The ``u_NN`` piece (eqs. 18, 24): reads ``params.rbf``; its state is the weight vector ``w`` ``(n + 1,)``, V.
+
+    ``chi = (x, x', F')`` comes from the encoder and the filtered force
+    derivative of the shared front-end; ``s`` from the feedback piece.
     """
-    p = jax.tree_util.tree_map(jnp.asarray, p)
-    return _step(Ts, p, w, chi, s)
+
+    name: str = "rbfnn"
+    needs_s = True
+
+    def check(self, p) -> None:
+        c = np.shape(p.rbf.centres)
+        if len(c) != 2 or c[1] != 3:
+            raise ParameterError(f"RBFParams.centres must have shape (n, 3); got {c}")
+
+    def init(self, p) -> Array:
+        return jnp.zeros((p.rbf.n_weights,), dtype=jnp.result_type(p.b_hat, float))
+
+    def step(self, p, w: Array, ctx, Ts: float):
+        sig = ctx.sig
+        u_NN, w_new = step(p.rbf, w, jnp.stack([sig.x, sig.dx, sig.dF]), ctx.s, Ts)
+        return u_NN, w_new, ctx, {"u_NN": u_NN, "w_norm": jnp.sqrt(jnp.sum(jnp.square(w)))}

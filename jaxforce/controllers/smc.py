@@ -8,6 +8,8 @@ The projection of eq. 29 for a scalar gain reduces to
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax.numpy as jnp
 from jax import Array
 
@@ -65,3 +67,21 @@ def smc_step(p: SMCParams, rho_hat: Array, s: Array, Ts: float) -> tuple[Array, 
     # The continuous projection keeps rho_hat in [0, Theta + v]; the clip keeps the
     # Euler-discretised law there too.
     return u_s, jnp.clip(rho_next, 0.0, p.theta + p.v_proj)
+
+
+@dataclasses.dataclass(frozen=True)
+class SMC:
+    """The ``u_s`` piece (eqs. 25, 28, 29): reads ``params.smc``; its state is the adaptive gain ``rho_hat``, V."""
+
+    name: str = "smc"
+    needs_s = True
+
+    def check(self, p) -> None:
+        """No static condition beyond the field ranges checked when ``SMCParams`` is built."""
+
+    def init(self, p):
+        return jnp.asarray(p.smc.rho0, dtype=jnp.result_type(p.b_hat, float))
+
+    def step(self, p, rho_hat, ctx, Ts: float):
+        u_s, rho_next = smc_step(p.smc, rho_hat, ctx.s, Ts)
+        return u_s, rho_next, ctx, {"u_s": u_s, "rho_hat": rho_hat}

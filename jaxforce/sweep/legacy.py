@@ -817,48 +817,14 @@ def _full_dict(obj: Any) -> Any:
     return to_dict(obj)
 
 
-# On CPU each device's share of a chunk runs as a sequence of vmapped groups of this many points
-# (``lax.map(..., batch_size=CPU_MAP_BATCH)``): a group's whole simulation is small enough for
-# XLA:CPU to compile its time loop into one kernel (see ``jaxforce.xla_env``), which removes the
-# ~70 small per-step kernels a plain vmap of 512 points dispatches. Same-process A/B on 2 cores,
-# 4096 points of 5 s runs, float64: 1.2x with nu fixed, 1.05-1.1x with a swept nu; groups of 16 or
-# 48 were slower in float64, and 64 no longer fits XLA's small-loop threshold; in float32 larger
-# groups were within noise of 32 (docs/sweeps.md). Other platforms (GPU), and a CPU with fewer
-# devices than cores, vmap the whole share (:func:`_map_batch`).
-CPU_MAP_BATCH = 32
-
-
-def _map_batch() -> int:
-    """:data:`CPU_MAP_BATCH` on CPU with at least one device per usable core, else 0 (plain vmap).
-
-    With fewer CPU devices than cores, XLA spreads a vmapped chunk's large kernels over the
-    idle cores, which one-kernel groups cannot do.
-    """
-    import jax
-
-    from .._xla.flags import usable_cores
-
-    cpu = jax.devices()[0].platform == "cpu"
-    return CPU_MAP_BATCH if cpu and len(jax.local_devices()) >= usable_cores() else 0
-
-
-def _local_chunk(point, map_batch: int):
-    """Each device's part of a chunk: ``vmap(point)``, or ``lax.map`` over vmapped groups of ``map_batch``."""
-    import jax
-
-    if not map_batch:
-        return jax.vmap(point)
-    return lambda rows, seeds: jax.lax.map(lambda a: point(*a), (rows, seeds), batch_size=map_batch)
-
-
 class _ChunkRunner:
-    """The compiled, sharded chunk function for one controller."""
+    """The compiled, sharded chunk function of one controller (a :class:`jaxforce.batch.Sharded`)."""
 
     def __init__(self, p: SweepPlan, ctrl: Any, params: Any):
         import jax
-        from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
         from ..analysis.metrics import from_accumulators
+        from ..batch import Sharded
         from ..simulate import simulate
 
         targets, world, ref, x0 = p.targets, p.world, p.reference, p.config.x0
@@ -871,45 +837,12 @@ class _ChunkRunner:
             m = from_accumulators(res.acc)
             return {**m._asdict(), "status_code": res.status.code, "status_step": res.status.step}
 
-        self.mesh = Mesh(np.array(jax.devices()), ("batch",))
-        self.rows_sharding = NamedSharding(self.mesh, PartitionSpec("batch", None))
-        self.seed_sharding = NamedSharding(self.mesh, PartitionSpec("batch"))
-        self.dtype = np.float64 if p.config.dtype == "float64" else np.float32
-        self.map_batch = _map_batch()
-        local = _local_chunk(point, self.map_batch)
-        spec_rows, spec_pts = PartitionSpec("batch", None), PartitionSpec("batch")
-        fn = jax.jit(
-            jax.shard_map(local, mesh=self.mesh, in_specs=(spec_rows, spec_pts), out_specs=spec_pts, check_vma=False),
-            in_shardings=(self.rows_sharding, self.seed_sharding), out_shardings=self.seed_sharding,
-        )
-        B, D = p.chunk_size, len(targets)
-        t0 = time.perf_counter()
-        self.compiled = fn.lower(
-            jax.ShapeDtypeStruct((B, D), self.dtype, sharding=self.rows_sharding),
-            jax.ShapeDtypeStruct((B,), np.int32, sharding=self.seed_sharding),
-        ).compile()
-        self.compile_s = time.perf_counter() - t0
-        try:
-            ma = self.compiled.memory_analysis()
-            self.memory = {
-                k: int(getattr(ma, k)) for k in ("temp_size_in_bytes", "argument_size_in_bytes", "output_size_in_bytes")
-            }
-        except Exception:  # pragma: no cover - backends without memory analysis
-            self.memory = {}
+        dtype = np.float64 if p.config.dtype == "float64" else np.float32
+        self.runner = Sharded(point, [(dtype, (len(targets),)), (np.int32, ())], p.chunk_size)
+        self.compile_s, self.memory = self.runner.compile_s, self.runner.memory
 
     def __call__(self, rows: np.ndarray, seeds: np.ndarray) -> dict[str, np.ndarray]:
-        import jax
-
-        rows = np.ascontiguousarray(rows, dtype=self.dtype)
-        seeds = np.ascontiguousarray(seeds, dtype=np.int32)
-        a = jax.make_array_from_callback(rows.shape, self.rows_sharding, lambda i: rows[i])
-        s = jax.make_array_from_callback(seeds.shape, self.seed_sharding, lambda i: seeds[i])
-        out = self.compiled(a, s)
-        if jax.process_count() > 1:
-            from jax.experimental import multihost_utils
-
-            out = multihost_utils.process_allgather(out, tiled=True)
-        return {k: np.asarray(v) for k, v in out.items()}
+        return self.runner(rows, seeds)
 
 
 _RUNNERS: dict[str, _ChunkRunner] = {}
@@ -921,11 +854,13 @@ def _runner(p: SweepPlan, name: str, ctrl: Any, params: Any) -> tuple[_ChunkRunn
     (so a second sweep with the same structure and new values does not recompile)."""
     import jax
 
+    from ..batch import group_size
+
     blob = {
         "controller": name, "ctrl": repr(ctrl), "params": to_dict(params), "world": _full_dict(p.world),
         "reference": _full_dict(p.reference), "n_steps": p.n_steps, "options": dataclasses.asdict(p.options),
         "x0": p.config.x0, "dtype": p.config.dtype, "targets": [t.name for t in p.targets],
-        "chunk": p.chunk_size, "devices": [str(d) for d in jax.devices()], "map_batch": _map_batch(),
+        "chunk": p.chunk_size, "devices": [str(d) for d in jax.devices()], "group": group_size(),
     }
     key = hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()).hexdigest()
     if key in _RUNNERS:

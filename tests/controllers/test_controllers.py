@@ -7,7 +7,7 @@ import pytest
 
 import jaxforce as jf
 from jaxforce.controllers import rbfnn, signals, smc
-from jaxforce.controllers.learning import lyapunov_pb
+from jaxforce.controllers.feedback import lyapunov_pb
 
 
 def test_filtered_derivative_of_a_ramp_converges_to_slope():
@@ -38,43 +38,60 @@ def test_learning_law_increases_output_for_positive_error():
     assert float(w1 @ phi) > 0.0  # e > 0 (force too low): u_NN grows
 
 
-def _plain_rbf_step(p, w, chi, s, Ts):
-    phi = rbfnn.features(p, chi)
-    return jnp.sum(w * phi), rbfnn.learn(p, w, phi, s, Ts)
+def test_compose_sums_the_pieces_and_each_owns_its_state():
+    from jaxforce.controllers import piece_state
+
+    c = jf.compose(jf.Feedback(), jf.RBFNN(), jf.SMC())
+    assert c == jf.controller("proposed").__class__(c.pieces, "feedback+rbfnn+smc")
+    p, w = c.default_params(), jf.world()
+    r = jf.simulate(c, p, w, jf.sinusoid(1.0), n_steps=300)
+    np.testing.assert_allclose(r.traj.u, r.traj.u_F + r.traj.u_NN + r.traj.u_s, rtol=1e-13, atol=1e-15)
+    assert piece_state(c, r.ctrl_state, "rbfnn").shape == (p.rbf.n_weights,)
+    assert float(piece_state(c, r.ctrl_state, "smc")) > 0.0  # the adaptive gain grew
+    # same results as the registered proposed controller
+    r0 = jf.simulate(jf.controller("proposed"), p, w, jf.sinusoid(1.0), n_steps=300)
+    np.testing.assert_array_equal(r.traj.F, r0.traj.F)
 
 
-@pytest.mark.parametrize("batched_params", [(), ("kappa",), ("centres", "widths", "w_max")])
-def test_rbf_step_batched_rule_equals_per_run(batched_params):
-    # rbfnn.step batches with its own rule (runs on the minor axis); it must give what each run gives
-    # alone, with any mix of batched and shared parameters, and unchanged derivatives.
-    rng = np.random.default_rng(3)
-    n, Ts = 6, 1e-3
-    p0 = rbfnn.RBFParams(kappa=5e4, w_max=0.05)
-    chi = jnp.asarray(rng.normal(size=(n, 3)) * np.array([5e-4, 2e-3, 1.0]))
-    w = jnp.asarray(rng.normal(size=(n, p0.n_weights)) * 0.02)
-    s = jnp.asarray(rng.normal(size=(n,)) * 1e-5)
-    fields = {"kappa": jnp.linspace(1e4, 9e4, n), "w_max": jnp.linspace(0.01, 0.08, n),
-              "centres": jnp.asarray(p0.centres)[None] + 0.1 * jnp.arange(n)[:, None, None],
-              "widths": jnp.asarray(p0.widths)[None] * jnp.linspace(0.5, 2.0, n)[:, None]}
-    fb = {k: fields[k] for k in batched_params}
-    u, w_new = jax.vmap(lambda f, *a: rbfnn.step(p0.replace(**f), *a, Ts))(fb, w, chi, s)
-    for i in range(n):
-        pi = p0.replace(**{k: fields[k][i] for k in batched_params})
-        ui, wi = rbfnn.step(pi, w[i], chi[i], s[i], Ts)
-        ur, wr = _plain_rbf_step(pi, w[i], chi[i], s[i], Ts)
-        np.testing.assert_allclose(u[i], ui, rtol=1e-14, atol=1e-300)
-        np.testing.assert_allclose(w_new[i], wi, rtol=1e-14, atol=1e-300)
-        np.testing.assert_allclose(ui, ur, rtol=1e-14)
-        np.testing.assert_allclose(wi, wr, rtol=1e-14, atol=1e-300)
-    assert np.any(np.abs(w_new) == 0.05) or batched_params  # the clip is exercised
-    loss = lambda p, w: jnp.sum(jnp.sin(1e3 * jnp.concatenate([jnp.atleast_1d(x) for x in rbfnn.step(p, w, chi[0], s[0], Ts)])))
-    loss_plain = lambda p, w: jnp.sum(jnp.sin(1e3 * jnp.concatenate([jnp.atleast_1d(x) for x in _plain_rbf_step(p, w, chi[0], s[0], Ts)])))
-    g, gr = jax.grad(loss, argnums=(0, 1))(p0, w[0]), jax.grad(loss_plain, argnums=(0, 1))(p0, w[0])
-    for a, b in zip(jax.tree_util.tree_leaves(g), jax.tree_util.tree_leaves(gr)):
-        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-300)
-    gv = jax.vmap(jax.grad(lambda w, c, s_: jnp.sum(rbfnn.step(p0, w, c, s_, Ts)[1] ** 2)))(w, chi, s)
-    gvr = jax.vmap(jax.grad(lambda w, c, s_: jnp.sum(_plain_rbf_step(p0, w, c, s_, Ts)[1] ** 2)))(w, chi, s)
-    np.testing.assert_allclose(gv, gvr, rtol=1e-12, atol=1e-300)
+def test_compose_refuses_pieces_out_of_order_and_register_checks_the_protocol():
+    with pytest.raises(jf.ParameterError, match="Feedback"):
+        jf.compose(jf.SMC(), jf.Feedback())
+    with pytest.raises(jf.ParameterError, match="at least one"):
+        jf.compose()
+    with pytest.raises(jf.ParameterError, match="exists"):
+        jf.register_controller("proposed", jf.controller("wo_smc"))
+    with pytest.raises(jf.ParameterError, match="protocol"):
+        jf.register_controller("broken", object())
+
+
+def test_a_users_controller_plugs_in_through_the_registry():
+    import dataclasses
+
+    from jaxforce.controllers import registry
+
+    @dataclasses.dataclass(frozen=True)
+    class Constant:  # u = 1 V, no state
+        name: str = "constant_test"
+
+        def default_params(self):
+            return {"u0": jnp.asarray(1.0)}
+
+        def check(self, params):
+            pass
+
+        def init(self, params):
+            return jnp.zeros(())
+
+        def step(self, params, state, meas, ref, Ts):
+            return params["u0"] + 0.0 * meas.F, state, jf.controllers.make_aux(meas.F, u_F=params["u0"])
+
+    jf.register_controller("constant_test", Constant())
+    try:
+        c = jf.controller("constant_test")
+        r = jf.simulate(c, c.default_params(), jf.world("ideal"), jf.sinusoid(0.5), n_steps=50)
+        assert np.all(np.asarray(r.traj.u) == 1.0)
+    finally:
+        registry._REGISTRY.pop("constant_test")
 
 
 def test_projection_keeps_gain_bounded():

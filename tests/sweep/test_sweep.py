@@ -14,7 +14,7 @@ import pytest
 import jaxforce as jf
 from jaxforce import sweep as S
 
-from .helpers import ATOL, RTOL
+from tests.helpers import ATOL, RTOL
 
 DURATION = 0.2
 # 8 points: a tiny mass (RK4 blows up: a deliberately unstable point), a non-Hurwitz integral gain, two exponents.
@@ -259,32 +259,6 @@ def test_cli_list_and_bad_input(capsys):
     assert main(["sweep", "--grid", "membrane.nu=2:1:3", "--out", "unused"]) == 2
     assert "inverted range" in capsys.readouterr().err
 
-
-def test_grouped_chunk_equals_vmap():
-    # The CPU chunk body (lax.map over vmapped groups, with a remainder group) gives the vmap's numbers.
-    import jax
-    import jax.numpy as jnp
-
-    ctrl = jf.controller("proposed")
-    params, world, ref = ctrl.default_params(), jf.world("default"), jf.sinusoid(0.5)
-
-    def point(lam, seed):
-        w = world.replace(membrane=world.membrane.replace(lam=lam))
-        r = jf.simulate(ctrl, params, w, ref, jax.random.PRNGKey(seed), n_steps=50,
-                        options=jf.SimOptions(record=False), allow_unstable=True)
-        return {"sum_e2": r.acc.sum_e2, "code": r.status.code}
-
-    lam = jnp.linspace(1e4, 4e4, 10)
-    seeds = jnp.arange(10, dtype=jnp.int32)
-    grouped = jax.jit(S._local_chunk(point, 4))(lam, seeds)  # 2 groups of 4 + a remainder of 2
-    plain = jax.jit(S._local_chunk(point, 0))(lam, seeds)
-    np.testing.assert_allclose(np.asarray(grouped["sum_e2"]), np.asarray(plain["sum_e2"]), rtol=1e-12, atol=0)
-    np.testing.assert_array_equal(np.asarray(grouped["code"]), np.asarray(plain["code"]))
-    # One CPU device on a machine with more cores: plain vmap (XLA spreads its kernels over the cores).
-    from jaxforce._xla.flags import usable_cores
-
-    expected = S.CPU_MAP_BATCH if len(jax.local_devices()) >= usable_cores() else 0
-    assert S._map_batch() == expected
 
 
 def test_sweep_bench_reports_the_median_run(tmp_path):
