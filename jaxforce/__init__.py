@@ -41,16 +41,20 @@ from .simulate import (
     raise_if_diverged,
     simulate,
 )
+from .simulate import STATUS_NAMES, Diagnosis, StatusThresholds, diagnosed, is_diagnosed, is_diverged  # statuses
 from ._xla import flags as xla_env  # entry points call xla_env.apply() before JAX starts
 from .validation import ParameterError
-from .world.presets import WORLD_PRESETS, World, world
+from .world.presets import WORLD_PRESETS, World, check_start, world
+from . import rundir, units  # noqa: E402  run-folder policy and the parameter-unit registry, for every command
+from .io import load_params, read_params_file, save_params  # noqa: E402
 
-__version__ = "0.1.0"
+from ._version import __version__  # noqa: E402
 
 from .analysis.metrics import Metrics, as_dict as metrics_dict, from_accumulators, metrics  # noqa: E402
 from .controllers import check_hurwitz, hurwitz  # noqa: E402
 from .analysis.stability import StabilityReport, stability_report  # noqa: E402
-from .sweep.legacy import (  # noqa: E402
+from .analysis.certificate import loop_radius, radius_barrier  # noqa: E402
+from .sweep import (  # noqa: E402
     Axis,
     Range,
     SweepConfig,

@@ -69,33 +69,108 @@ def to_dict(tree: Any) -> Any:
     return arr.item() if arr.ndim == 0 else arr.tolist()
 
 
-def from_dict(cls: type[T], data: dict, *, where: str = "") -> T:
+def from_dict(cls: type[T], data: dict, *, where: str = "", complete: bool = False) -> T:
     """Build the dataclass ``cls`` from a nested dict, recursing into fields.
 
-    Unknown keys raise :class:`~jaxforce.validation.ParameterError` naming the
-    key and the allowed ones; missing keys keep the class defaults.
+    Every value is checked against the class default before the object is
+    built, so a bad file gives one :class:`~jaxforce.validation.ParameterError`
+    naming the dotted field, the value and what is allowed, never a traceback:
+
+    * unknown keys (naming the allowed ones);
+    * a string, bool or table where a number goes, and a number where a string goes;
+    * NaN or infinity anywhere (no parameter accepts them);
+    * an array of another rank than the default (a list for a scalar, a matrix for a vector);
+    * with ``complete=True``, a missing field (recursively): for files that
+      describe an object in full, such as a membrane file, where a missing
+      field is a mistake rather than "keep the default".
+
+    Without ``complete``, missing keys keep the class defaults (a parameter
+    file overrides a controller's defaults). Range checks are the class's own
+    (``__post_init__``).
+    """
+    from .validation import ParameterError
+
+    name = where or cls.__name__
+    if not isinstance(data, dict):
+        raise ParameterError(f"{name}: expected a table/mapping, got {type(data).__name__} {data!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ParameterError(f"{name}: unknown field(s) {unknown}; allowed: {sorted(fields)}")
+    missing = [n for n in fields if n not in data]
+    if complete and missing:
+        raise ParameterError(f"{name}: missing required field(s) {missing}; a complete {cls.__name__} needs "
+                             f"{sorted(fields)}")
+    default = cls()
+    kw = {}
+    for key, value in data.items():
+        current = getattr(default, key)
+        path = f"{where}.{key}" if where else key
+        if dataclasses.is_dataclass(current):
+            kw[key] = from_dict(type(current), value, where=path, complete=complete)
+        else:
+            kw[key] = leaf_value(value, current, path)
+    return cls(**kw)
+
+
+def leaf_value(value: Any, default: Any, path: str) -> Any:
+    """``value`` converted to the kind of ``default`` (number, array, string, bool, tuple), or a clear error.
+
+    Raises:
+      ParameterError: naming ``path``, the value and the expected kind.
     """
     import numpy as np
 
     from .validation import ParameterError
 
-    if not isinstance(data, dict):
-        raise ParameterError(f"{where or cls.__name__}: expected a table/mapping, got {type(data).__name__}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        raise ParameterError(
-            f"{where or cls.__name__}: unknown field(s) {unknown}; allowed: {sorted(fields)}"
-        )
-    default = cls()
-    kw = {}
-    for name, value in data.items():
-        current = getattr(default, name)
-        path = f"{where}.{name}" if where else name
-        if dataclasses.is_dataclass(current):
-            kw[name] = from_dict(type(current), value, where=path)
-        elif isinstance(value, list):
-            kw[name] = np.asarray(value, dtype=float)
+    def bad(expected: str):
+        return ParameterError(f"{path} = {value!r} is not {expected}")
+
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise bad("true or false")
+        return value
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise bad(f"a string (default {default!r})")
+        return value
+    if isinstance(default, tuple):  # static numeric tuple, e.g. a (lo, hi) range
+        arr = _numbers(value, path, bad, "a list of numbers")
+        if arr.shape != np.shape(default):
+            raise ParameterError(f"{path} = {value!r} has shape {arr.shape}; expected {np.shape(default)}")
+        return tuple(float(a) for a in arr)
+    want = np.ndim(default)
+    if want == 0:
+        if isinstance(value, (list, dict, tuple)):
+            raise bad("a number")
+        arr = _numbers(value, path, bad, "a number")
+        return int(value) if isinstance(default, int) and float(value).is_integer() else float(arr)
+    arr = _numbers(value, path, bad, f"a {want}-dimensional list of numbers")
+    if arr.ndim != want:
+        raise ParameterError(f"{path} has shape {arr.shape}; expected a {want}-dimensional array like the default "
+                             f"{np.shape(default)}")
+    return arr
+
+
+def _numbers(value: Any, path: str, bad, expected: str):
+    import numpy as np
+
+    from .validation import ParameterError
+
+    def scalars(v):
+        if isinstance(v, (list, tuple)):
+            for x in v:
+                yield from scalars(x)
         else:
-            kw[name] = value
-    return cls(**kw)
+            yield v
+
+    for x in scalars(value):
+        if isinstance(x, bool) or not isinstance(x, (int, float, np.integer, np.floating)):
+            raise bad(expected)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except ValueError:  # ragged nested lists
+        raise ParameterError(f"{path} = {value!r} is a ragged list; expected a rectangular array") from None
+    if not np.all(np.isfinite(arr)):
+        raise ParameterError(f"{path} = {value!r} is not finite; allowed: finite numbers")
+    return arr

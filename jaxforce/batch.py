@@ -71,7 +71,10 @@ def vmap_runs(fn: Callable, in_axes: int | None | Sequence[int | None] = 0, *, g
         mapped = [i for i, a in enumerate(axes) if a == 0]
         if not mapped:
             raise ValueError("vmap_runs: at least one argument must be batched (in_axes 0)")
-        n = jax.tree_util.tree_leaves(args[mapped[0]])[0].shape[0]
+        leaves = [l for i in mapped for l in jax.tree_util.tree_leaves(args[i])]
+        if not leaves:
+            raise ValueError("vmap_runs: the batched arguments have no arrays (all None?)")
+        n = leaves[0].shape[0]
         g = group_size() if group == "auto" else int(group)
         use = bool(g) and g <= MAX_GROUP if hints == "auto" else bool(hints)
 

@@ -1,11 +1,23 @@
 """Files: controller parameter files, run manifests, trajectories.
 
-A parameter file is JSON::
+A parameter file is JSON (schema version 2, written by :func:`save_params`)::
 
-    {"controller": "proposed", "params": {... nested fields ...}}
+    {"schema_version": 2, "jaxforce_version": "0.1.0", "controller": "proposed",
+     "Ts": 0.001, "units": {"gains.mu": "-", "gains.alpha": "s", ...},
+     "params": {... nested fields ...}}
 
-(TOML with the same layout is read too). ``simulate``, ``sweep``, ``experiment``
-and ``tune`` accept it with ``--params``; ``tune`` writes it.
+``Ts`` is the sample time (s) the gains are meant for and ``units`` the unit
+of every parameter (from :mod:`jaxforce.units`). Only ``controller`` and
+``params`` are required: files of schema 1 (without the other keys) and TOML
+files with the same layout are read too. ``params`` may be partial: missing
+fields keep the controller's defaults. Every value is checked (kind, rank,
+finiteness, range, shape); a bad value is a :class:`ParameterError` naming
+the field. ``simulate``, ``sweep``, ``experiment``, ``tune`` and ``export``
+accept it with ``--params``; ``tune`` writes it.
+
+Every file written here is atomic (a crash leaves the old file or the new
+one) and gets the permissions of an ordinary file under the process umask
+(``0o666 & ~umask``), so results can be shared.
 """
 
 from __future__ import annotations
@@ -13,16 +25,18 @@ from __future__ import annotations
 import json
 import os
 import platform
+import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import IO, Any, Callable
+from typing import IO, Any, Callable, NamedTuple
 
 import numpy as np
 
 from ._pytree import from_dict, to_dict
-from .validation import ParameterError
+from .units import check_shapes, units_of, unit as unit_of
+from .validation import ParameterError, check_range
 
 
 def read_mapping(path: str | os.PathLike, what: str = "file") -> dict:
@@ -70,43 +84,136 @@ def load_params_spec(spec: str | os.PathLike) -> tuple[str, Any, str]:
     return got, params, path
 
 
-def load_params(path: str | os.PathLike, expect: str | None = None) -> tuple[str, Any]:
-    """Read a parameter file; returns ``(controller name, params)``.
+SCHEMA_VERSION = 2
+"""Version of the parameter-file layout written by :func:`save_params` (files without one are version 1)."""
+
+
+class ParamsFile(NamedTuple):
+    """A parameter file as read by :func:`read_params_file`.
+
+    Attributes:
+      controller: registry name of the controller.
+      params: its parameter pytree (checked).
+      Ts: sample time the gains are for, s (``None`` in schema-1 files).
+      schema_version: 1 for files without one.
+      jaxforce_version: the version that wrote the file (``None`` if unknown).
+      path: the file.
+      extra: the other top-level keys (``tuned_by``, ...).
+    """
+
+    controller: str
+    params: Any
+    Ts: float | None
+    schema_version: int
+    jaxforce_version: str | None
+    path: Path
+    extra: dict
+
+
+_HEADER_KEYS = ("schema_version", "jaxforce_version", "controller", "Ts", "units", "params")
+
+
+def read_params_file(path: str | os.PathLike, expect: str | None = None) -> ParamsFile:
+    """Read and check a parameter file (either schema; see the module docstring).
 
     Args:
       path: JSON or TOML file.
       expect: if given, the controller the caller needs; a file for another
-        controller is refused with a clear error.
+        controller is refused.
 
     Raises:
-      ParameterError: unreadable file, unknown controller, wrong controller,
-        unknown or out-of-range fields.
+      ParameterError: unreadable file, unknown or wrong controller, a newer
+        schema, a bad ``Ts``, units that disagree with :mod:`jaxforce.units`,
+        unknown fields, a value of the wrong kind, shape or range.
     """
+    from ._pytree import leaf_value
     from .controllers import controller
 
     p = Path(path)
+    where = f"parameter file {str(p)!r}"
     data = read_mapping(p, "parameter file")
     if "controller" not in data or "params" not in data:
-        raise ParameterError(f"parameter file {str(p)!r} must have the keys 'controller' and 'params'")
+        raise ParameterError(f"{where} must have the keys 'controller' and 'params'")
+    version = data.get("schema_version", 1)
+    if isinstance(version, bool) or not isinstance(version, int) or not 1 <= version <= SCHEMA_VERSION:
+        raise ParameterError(f"{where}: schema_version = {version!r} is not supported; allowed: 1 to "
+                             f"{SCHEMA_VERSION} (a newer jaxforce wrote it?)")
     name = data["controller"]
+    if not isinstance(name, str):
+        raise ParameterError(f"{where}: controller = {name!r} must be a controller name (a string)")
     ctrl = controller(name)
     if expect is not None and controller(expect) is not ctrl:
-        raise ParameterError(f"parameter file {str(p)!r} is for controller {name!r}, not {expect!r}")
+        raise ParameterError(f"{where} is for controller {name!r}, not {expect!r}")
+    Ts = data.get("Ts")
+    if Ts is not None:
+        Ts = leaf_value(Ts, 0.0, f"{p.name}:Ts")
+        check_range(f"{p.name}", "Ts", Ts, 0.0, 1.0, lo_open=True)
     params = from_dict(type(ctrl.default_params()), data["params"], where=f"{p.name}:params")
-    return ctrl.name, params
+    check_shapes(params, where=f"{p.name}:params")
+    units = data.get("units") or {}
+    if not isinstance(units, dict):
+        raise ParameterError(f"{where}: units = {units!r} must be a table of dotted path = unit")
+    for key, u in units.items():
+        want = unit_of(params, key)
+        if want and u != want:
+            raise ParameterError(f"{where}: units.{key} = {u!r} differs from jaxforce's unit {want!r} for that "
+                                 "parameter; convert the value to it")
+    extra = {k: v for k, v in data.items() if k not in _HEADER_KEYS}
+    return ParamsFile(ctrl.name, params, Ts, version, data.get("jaxforce_version"), p, extra)
 
 
-def params_to_json(name: str, params: Any, **extra: Any) -> dict:
-    return {"controller": name, "params": to_dict(params), **extra}
+def load_params(path: str | os.PathLike, expect: str | None = None) -> tuple[str, Any]:
+    """Read a parameter file; returns ``(controller name, params)`` (see :func:`read_params_file`)."""
+    f = read_params_file(path, expect)
+    return f.controller, f.params
+
+
+def params_to_json(name: str, params: Any, Ts: float | None = None, **extra: Any) -> dict:
+    """The schema-2 document of a parameter file.
+
+    Args:
+      name: controller name.
+      params: its parameter pytree.
+      Ts: the sample time the gains are for, s (default: the default world's, 1 ms).
+      **extra: further top-level keys (``tuned_by``, ...).
+    """
+    from ._version import __version__
+    from .world.presets import World
+
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "jaxforce_version": __version__,
+        "controller": name,
+        "Ts": float(World().Ts if Ts is None else Ts),
+        "units": units_of(params),
+        "params": to_dict(params),
+        **extra,
+    }
+
+
+def _umask() -> int:
+    """The process umask, read without changing it where the OS allows (Linux)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    old = os.umask(0o022)
+    os.umask(old)
+    return old
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[IO], None], binary: bool = False) -> None:
     """Write a file atomically: ``write(f)`` fills a temp file in the same folder, which is
-    fsynced and renamed over ``path``. A crash leaves either the old file or the new one."""
+    fsynced and renamed over ``path``. A crash leaves either the old file or the new one.
+    The file gets ``0o666 & ~umask``, as ``open`` would give it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp creates 0600; the result is an ordinary, shareable file
         with os.fdopen(fd, "wb" if binary else "w") as f:
             write(f)
             f.flush()
@@ -123,14 +230,15 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write(path, lambda f: f.write(text))
 
 
-def atomic_savez(path: str | os.PathLike, **arrays: Any) -> None:
-    """``numpy.savez`` to ``path`` atomically."""
-    atomic_write(path, lambda f: np.savez(f, **arrays), binary=True)
+def atomic_savez(path: str | os.PathLike, compressed: bool = False, **arrays: Any) -> None:
+    """``numpy.savez`` (``savez_compressed`` with ``compressed``) to ``path`` atomically."""
+    save = np.savez_compressed if compressed else np.savez
+    atomic_write(path, lambda f: save(f, **arrays), binary=True)
 
 
-def save_params(path: str | os.PathLike, name: str, params: Any, **extra: Any) -> None:
-    """Write a parameter file that :func:`load_params` reads."""
-    atomic_write_text(path, json.dumps(params_to_json(name, params, **extra), indent=2))
+def save_params(path: str | os.PathLike, name: str, params: Any, Ts: float | None = None, **extra: Any) -> None:
+    """Write a schema-2 parameter file that :func:`load_params` reads (see :func:`params_to_json`)."""
+    atomic_write_text(path, json.dumps(params_to_json(name, params, Ts, **extra), indent=2))
 
 
 def versions() -> dict[str, str]:
@@ -139,7 +247,7 @@ def versions() -> dict[str, str]:
     import jaxlib
     import optax
 
-    from . import __version__
+    from ._version import __version__
 
     return {
         "python": sys.version.split()[0],
@@ -154,12 +262,29 @@ def versions() -> dict[str, str]:
     }
 
 
+def git_commit() -> dict | None:
+    """``{"commit": sha, "dirty": bool}`` of the checkout jaxforce runs from, or ``None`` (no git, not a checkout)."""
+    here = Path(__file__).resolve().parent
+    try:
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
+        if sha.returncode != 0:
+            return None
+        st = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here, capture_output=True,
+                            text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return {"commit": sha.stdout.strip(), "dirty": bool(st.stdout.strip()) if st.returncode == 0 else None}
+
+
 def manifest(config: dict, seed: int | None = None, **extra: Any) -> dict:
-    """A run manifest: config, seed, versions, time."""
+    """A run manifest: config, seed, versions and devices, git commit, command line, XLA_FLAGS, time."""
     return {
         "config": config,
         "seed": seed,
         "versions": versions(),
+        "git": git_commit(),
+        "argv": list(sys.argv),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         **extra,
     }
@@ -184,3 +309,18 @@ def write_json(path: str | os.PathLike, obj: Any) -> None:
 def _json_default(o: Any):
     a = np.asarray(o)
     return a.item() if a.ndim == 0 else a.tolist()
+
+
+def load_membrane(spec: str | os.PathLike):
+    """A :class:`~jaxforce.world.Membrane` from a preset name or a JSON/TOML file giving every field.
+
+    Used by every command that takes ``--membrane``. A file missing ``lam``, ``gamma`` or ``nu`` is
+    an error naming the field (no silent default).
+    """
+    from .world.contact import Membrane, membrane
+
+    p = Path(spec)
+    if p.suffix in (".json", ".toml"):
+        data = read_mapping(p, "membrane file")
+        return from_dict(Membrane, data.get("membrane", data), where=f"membrane file {p.name}", complete=True)
+    return membrane(spec)

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from ._pytree import pytree, static_field
-from .validation import check_choice, check_range
+from .validation import ParameterError, check_choice, check_range
 
 REFERENCE_KINDS = ("sinusoid", "step", "ramp", "chirp")
 
@@ -81,3 +82,40 @@ def evaluate(ref: Reference, t: Array) -> tuple[Array, Array]:
 def paper_duration(freq: float) -> float:
     """The paper's run length, s: 10 s at 0.2 Hz (and below), 5 s at 0.5 and 1 Hz."""
     return 10.0 if float(freq) <= 0.2 + 1e-12 else 5.0
+
+
+def describe(ref: Reference) -> str:
+    """A one-line label with units, e.g. ``sinusoid 0.5 Hz, 0.2 N peak`` or ``step 0.2 N at 0 s``."""
+    f = lambda a: f"{float(np.asarray(a)):g}"
+    if ref.kind == "sinusoid":
+        text = f"sinusoid {f(ref.freq)} Hz, {f(ref.peak)} N peak"
+    elif ref.kind == "step":
+        text = f"step {f(ref.peak)} N at {f(ref.t0)} s"
+    elif ref.kind == "ramp":
+        text = f"ramp {f(ref.peak)} N over {f(ref.rise)} s from {f(ref.t0)} s"
+    else:
+        text = f"chirp {f(ref.freq)}-{f(ref.freq_end)} Hz over {f(ref.sweep)} s, {f(ref.peak)} N peak"
+    return text + (f", {f(ref.offset)} N preload" if float(np.asarray(ref.offset)) != 0.0 else "")
+
+
+def check_nonzero(ref: Reference, duration: float, Ts: float = 1e-3) -> None:
+    """Raise :class:`ParameterError` when ``F_d`` is 0 N at every sample of ``[0, duration)``.
+
+    A force controller asked to hold 0 N with no preload has nothing to
+    track (e.g. a sinusoid with ``freq = 0``, a zero ``peak``, or a step
+    after the end of the run); its metrics would be meaningless.
+    """
+    t = np.arange(max(1, int(round(duration / Ts)))) * Ts
+    F, _ = evaluate(ref, jnp.asarray(t))
+    if np.any(np.asarray(F) != 0.0):
+        return
+    if ref.kind in ("sinusoid", "chirp") and float(ref.peak) > 0.0:
+        field = f"Reference.freq = {float(ref.freq):g} Hz" + (
+            f" and freq_end = {float(ref.freq_end):g} Hz" if ref.kind == "chirp" else "")
+        allowed = "freq in (0, 1000] Hz or offset (preload) > 0 N"
+    elif float(ref.peak) == 0.0:
+        field, allowed = "Reference.peak = 0 N", "peak in (0, 10] N or offset (preload) > 0 N"
+    else:
+        field, allowed = f"Reference.t0 = {float(ref.t0):g} s", f"t0 < duration = {duration:g} s"
+    raise ParameterError(f"{field} with offset (preload) = 0 N gives F_d = 0 N at every step of the "
+                         f"{duration:g} s run ({ref.kind}); allowed: {allowed}")

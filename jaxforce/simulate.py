@@ -8,12 +8,15 @@ At every control step k (``t_k = k Ts``):
    held constant (zero-order hold) while the plant is integrated over ``Ts``
    with ``substeps`` RK4 steps.
 
-Running sums for the metrics (:mod:`jaxforce.metrics`) and for the Theorem 1
-check (:mod:`jaxforce.stability`) are accumulated in the carry, so a sweep
-needs no trajectory memory (``SimOptions(record=False)``). A per-run
-:class:`Status` says whether and at which step the run diverged (non-finite
-state or ``|F|`` above ``force_limit``); after that step the plant state is
-frozen and the sums stop, so one bad run never poisons a batch.
+Running sums for the metrics (:mod:`jaxforce.analysis.metrics`), for the
+Theorem 1 check (:mod:`jaxforce.analysis.stability`) and for the status
+detectors (:mod:`jaxforce.analysis.status`) are accumulated in the carry, so a
+sweep needs no trajectory memory (``SimOptions(record=False)``). A per-run
+:class:`Status` gives one code of :data:`STATUS_NAMES` and the step at which it
+began: a divergence (non-finite state or ``|F|`` above ``force_limit``), after
+which the plant state is frozen and the sums stop, so one bad run never poisons
+a batch; or a diagnosis of a run that finished without controlling the force
+(limit cycle, contact lost, drive saturated, large error; docs/statuses.md).
 """
 
 from __future__ import annotations
@@ -26,6 +29,23 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from .analysis import status as status_mod
+from .analysis.status import (  # noqa: F401  (re-exported: the status codes live with their detectors)
+    BOUND,
+    CONTACT_LOST,
+    DIAGNOSED_CODES,
+    DIVERGED_CODES,
+    LARGE_ERROR,
+    LIMIT_CYCLE,
+    NONFINITE,
+    OK,
+    SATURATED,
+    STATUS_NAMES,
+    Diagnosis,
+    StatusThresholds,
+    is_diagnosed,
+    is_diverged,
+)
 from .world import plant as plant_mod
 from ._xla.hints import active as hints_active, loop_hints
 from .world.contact import contact_force, static_exponent
@@ -37,12 +57,15 @@ from .validation import ParameterError, check_int, check_range
 from .world.presets import World
 from ._xla.flags import warn_if_slow_cpu_loops
 
-OK, NONFINITE, BOUND = 0, 1, 2
-STATUS_NAMES = {OK: "ok", NONFINITE: "non-finite state", BOUND: "force above force_limit"}
-
 
 class Status(NamedTuple):
-    """Per-run status: ``code`` (0 ok, 1 non-finite, 2 force bound) and ``step`` (-1 if ok)."""
+    """Per-run status: ``code`` (int32, a key of :data:`STATUS_NAMES`) and ``step`` (int32, -1 if ok).
+
+    Codes 1-2 (:func:`is_diverged`): the run diverged at ``step`` and stopped
+    there. Codes 3-6 (:func:`is_diagnosed`): the run went to its end but
+    ``limit_cycle`` / ``contact_lost`` / ``saturated`` / ``large_error``
+    began at ``step`` (:mod:`jaxforce.analysis.status`).
+    """
 
     code: Array
     step: Array
@@ -110,6 +133,7 @@ class Accumulators(NamedTuple):
     sum_t2: Array
     sum_en: Array
     sum_ten: Array
+    watch: status_mod.Watch  # the status detectors (jaxforce.analysis.status)
 
 
 class SimResult(NamedTuple):
@@ -121,6 +145,8 @@ class SimResult(NamedTuple):
       status: :class:`Status`.
       plant_state: final plant state.
       ctrl_state: final controller state.
+      diagnosis: :class:`~jaxforce.analysis.status.Diagnosis`, every status
+        detector's own verdict (the status code picks one of them).
     """
 
     traj: Trajectory | None
@@ -128,6 +154,7 @@ class SimResult(NamedTuple):
     status: Status
     plant_state: Any
     ctrl_state: Any
+    diagnosis: Any = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -141,6 +168,8 @@ class SimOptions:
       unroll: unroll factor of the outer scan.
       force_limit: ``|F|`` above this (N) marks the run as diverged.
       effort_window: control-effort sums cover ``t < effort_window`` s (paper: 5 s).
+      status: thresholds of the status detectors
+        (:class:`~jaxforce.analysis.status.StatusThresholds`, docs/statuses.md).
     """
 
     record: bool = True
@@ -149,12 +178,15 @@ class SimOptions:
     unroll: int = 1
     force_limit: float = 50.0
     effort_window: float = 5.0
+    status: StatusThresholds = StatusThresholds()
 
     def __post_init__(self):
         check_int("SimOptions", "unroll_substeps", self.unroll_substeps, 1, 1000)
         check_int("SimOptions", "unroll", self.unroll, 1, 10000)
         check_range("SimOptions", "force_limit", self.force_limit, 0.0, lo_open=True)
         check_range("SimOptions", "effort_window", self.effort_window, 0.0)
+        if not isinstance(self.status, StatusThresholds):
+            raise ParameterError(f"SimOptions.status = {self.status!r} must be a StatusThresholds")
 
 
 def n_steps_for(duration: float, world: World) -> int:
@@ -164,10 +196,11 @@ def n_steps_for(duration: float, world: World) -> int:
 
 
 def _init_acc(z: Array) -> Accumulators:
-    return Accumulators(*([z] * len(Accumulators._fields)))
+    return Accumulators(*([z] * (len(Accumulators._fields) - 1)), watch=status_mod.init(z.dtype))
 
 
-def _update_acc(acc: Accumulators, live: Array, t, e, F, u, aux, u_n_star, window) -> Accumulators:
+def _update_acc(acc: Accumulators, live: Array, k, t, e, F, F_d, u, u_app, aux, u_n_star, window,
+                lim: status_mod.Limits) -> Accumulators:
     f = live.astype(e.dtype)
     in_win = f * (t < window).astype(e.dtype)
     cond = (aux.rho_hat >= jnp.abs(u_n_star - aux.u_NN)).astype(e.dtype)
@@ -193,6 +226,7 @@ def _update_acc(acc: Accumulators, live: Array, t, e, F, u, aux, u_n_star, windo
         sum_t2=acc.sum_t2 + f * t * t,
         sum_en=acc.sum_en + f * en,
         sum_ten=acc.sum_ten + f * t * en,
+        watch=status_mod.update(acc.watch, lim, live, k, e, F, F_d, u_app),
     )
 
 
@@ -271,6 +305,11 @@ def _simulate(
     cs0 = controller.init(params)
     queue0 = jnp.zeros((world.delay,), dtype)
     status0 = Status(jnp.int32(OK), jnp.int32(-1))
+    ks = jnp.arange(n_steps, dtype=jnp.int32)
+    # The reference depends on time only: evaluated for all steps before the loop (vectorised),
+    # not inside it, where XLA:CPU recomputed its sin/cos in every kernel that needs F_d.
+    F_ds, dF_ds = evaluate(reference, ks.astype(dtype) * Ts)
+    lim = status_mod.limits(options.status, F_ds, p.drive.u_max, Ts, n_steps)
     H = loop_hints(hints)  # identities unless the batch runner switched them on (jaxforce._xla.hints)
 
     def body(carry, inp):
@@ -299,7 +338,8 @@ def _simulate(
         )
         keep = H.stored(live & ~newly_bad)
         sel = lambda new, old: jax.tree_util.tree_map(lambda a_, b_: jnp.where(keep, a_, b_), new, old)
-        acc_new = _update_acc(acc, live, t, F_d - F_true, F_true, u, aux, u_n_star, options.effort_window)
+        acc_new = _update_acc(acc, live, k, t, F_d - F_true, F_true, F_d, u, u_app, aux, u_n_star,
+                              options.effort_window, lim)
         carry_new = H.carry((sel(ps_new, ps), sel(amp_new, amp), sel(cs_new, cs), sel(queue_new, queue), acc_new,
                              status_new))
         out = None
@@ -313,13 +353,13 @@ def _simulate(
 
     step_fn = jax.checkpoint(body) if options.checkpoint else body
     carry0 = (ps0, amp0, cs0, queue0, _init_acc(z), status0)
-    ks = jnp.arange(n_steps, dtype=jnp.int32)
-    # The reference depends on time only: evaluated for all steps before the loop (vectorised),
-    # not inside it, where XLA:CPU recomputed its sin/cos in every kernel that needs F_d.
-    F_ds, dF_ds = evaluate(reference, ks.astype(dtype) * Ts)
     (ps, amp, cs, _, acc, status), traj = jax.lax.scan(step_fn, carry0, (ks, noise, F_ds, dF_ds),
                                                        unroll=options.unroll)
-    return SimResult(traj, acc, status, ps, cs)
+    diagnosis = status_mod.diagnose(acc.watch, lim, acc.n)
+    code, step = status_mod.classify(diagnosis)
+    finished = status.code == OK  # a diagnosis never overrides a divergence
+    status = Status(jnp.where(finished, code, status.code), jnp.where(finished, step, status.step))
+    return SimResult(traj, acc, status, ps, cs, diagnosis)
 
 
 def simulate(
@@ -393,11 +433,26 @@ def simulate(
 
 
 def diverged(status: Status) -> list[tuple[tuple[int, ...], int, str]]:
-    """List ``(batch index, step, reason)`` for every diverged run in a (batched) status."""
+    """List ``(batch index, step, reason)`` for every diverged run in a (batched) status.
+
+    Divergence only (codes 1-2): runs with a diagnosis (limit cycle, contact
+    lost, saturated, large error) finished and are not listed; see
+    :func:`diagnosed`.
+    """
+    return _listed(status, is_diverged)
+
+
+def diagnosed(status: Status) -> list[tuple[tuple[int, ...], int, str]]:
+    """List ``(batch index, onset step, name)`` for every run with a diagnosis (codes 3-6)."""
+    return _listed(status, is_diagnosed)
+
+
+def _listed(status: Status, which) -> list[tuple[tuple[int, ...], int, str]]:
     code = np.asarray(status.code)
     step = np.asarray(status.step)
+    hit = np.asarray(which(code))
     out = []
-    for idx in zip(*np.nonzero(code != OK)) if code.ndim else ([()] if code != OK else []):
+    for idx in zip(*np.nonzero(hit)) if code.ndim else ([()] if hit else []):
         idx = tuple(int(i) for i in idx)
         out.append((idx, int(step[idx]), STATUS_NAMES[int(code[idx])]))
     return out

@@ -76,7 +76,7 @@ def test_manifest_has_config_seed_versions():
 
 def test_params_spec_name_prefix(tmp_path):
     from jaxforce.io import load_params_spec, split_params_spec
-    from jaxforce.sweep.legacy import params_files_from_paths
+    from jaxforce.sweep.config import params_files_from_paths
 
     assert split_params_spec("proposed=a/b.json") == ("proposed", "a/b.json")
     assert split_params_spec("a/b.json") == (None, "a/b.json")
@@ -89,3 +89,89 @@ def test_params_spec_name_prefix(tmp_path):
     assert params_files_from_paths([str(path), f"pid_dob={path}"]) == (("pid_dob", str(path)),) * 2
     with pytest.raises(jf.ParameterError, match="not 'proposed'"):
         params_files_from_paths([f"proposed={path}"])
+
+
+def test_files_follow_the_umask(tmp_path):
+    import stat
+
+    old = os.umask(0o027)
+    try:
+        atomic_write_text(tmp_path / "a.json", "{}")
+        atomic_savez(tmp_path / "b.npz", x=np.arange(2))
+    finally:
+        os.umask(old)
+    for name in ("a.json", "b.npz"):
+        assert stat.S_IMODE((tmp_path / name).stat().st_mode) == 0o640
+
+
+def test_params_file_schema_2_and_schema_1(tmp_path):
+    from jaxforce.io import SCHEMA_VERSION, read_params_file
+
+    save_params(tmp_path / "p.json", "proposed", jf.controller("proposed").default_params(), Ts=2e-3, tuned_by="x")
+    doc = json.loads((tmp_path / "p.json").read_text())
+    assert doc["schema_version"] == SCHEMA_VERSION and doc["jaxforce_version"] == jf.__version__
+    assert doc["controller"] == "proposed" and doc["Ts"] == 2e-3 and doc["tuned_by"] == "x"
+    assert doc["units"]["gains.alpha"] == "s" and doc["units"]["rbf.centres"] == "-"
+    f = read_params_file(tmp_path / "p.json")
+    assert f.Ts == 2e-3 and f.schema_version == 2 and f.extra == {"tuned_by": "x"}
+    (tmp_path / "old.json").write_text(json.dumps({"controller": "proposed", "params": {"gains": {"mu": 3.0}}}))
+    f = read_params_file(tmp_path / "old.json")
+    assert f.schema_version == 1 and f.Ts is None and float(f.params.gains.mu) == 3.0
+    doc["units"]["gains.alpha"] = "ms"
+    (tmp_path / "ms.json").write_text(json.dumps(doc))
+    with pytest.raises(jf.ParameterError, match="units.gains.alpha = 'ms'"):
+        read_params_file(tmp_path / "ms.json")
+    (tmp_path / "new.json").write_text(json.dumps({**doc, "schema_version": 99}))
+    with pytest.raises(jf.ParameterError, match="schema_version = 99"):
+        read_params_file(tmp_path / "new.json")
+
+
+@pytest.mark.parametrize("params,match", [
+    ({"gains": {"mu": "ten"}}, r"gains.mu = 'ten' is not a number"),
+    ({"gains": {"mu": True}}, r"gains.mu = True is not a number"),
+    ({"gains": {"mu": [1.0]}}, r"gains.mu = \[1.0\] is not a number"),
+    ({"gains": 3}, r"gains: expected a table"),
+    ({"rbf": {"scale": [1.0, 2.0]}}, r"rbf.scale has shape \(2,\); expected \(3,\)"),
+    ({"rbf": {"widths": [1.0] * 26}}, r"widths"),
+    ({"rbf": {"centres": [1.0, 2.0, 3.0]}}, r"rbf.centres has shape \(3,\); expected a 2-dimensional"),
+    ({"rbf": {"scale": [1.0, [2.0], 3.0]}}, r"rbf.scale"),
+])
+def test_bad_values_in_params_files(tmp_path, params, match):
+    (tmp_path / "p.json").write_text(json.dumps({"controller": "proposed", "params": params}))
+    with pytest.raises(jf.ParameterError, match=match):
+        load_params(tmp_path / "p.json")
+
+
+def test_units_registry_covers_every_leaf_and_agrees_with_the_field_comments():
+    import dataclasses
+    import inspect
+    import re
+
+    from jaxforce.units import PARAMS, check_shapes, leaves
+
+    def comments(cls, prefix=""):
+        src = inspect.getsource(cls)
+        out = {}
+        for f in dataclasses.fields(cls):
+            m = re.search(rf"^\s+{f.name}: [^#\n]*#\s*(.+)$", src, re.M)
+            if m:
+                out[prefix + f.name] = m.group(1).strip()
+            default = getattr(cls(), f.name)
+            if dataclasses.is_dataclass(default):
+                out.update(comments(type(default), f"{prefix}{f.name}."))
+        return out
+
+    trees = [jf.controller(n).default_params() for n in ("proposed", "pid_dob", "mfitsmc")] + [jf.world()]
+    for tree in trees:
+        reg = PARAMS[type(tree).__name__]
+        assert set(leaves(tree)) <= set(reg), type(tree).__name__
+        check_shapes(tree)
+        for path, unit in comments(type(tree)).items():
+            if path in reg:
+                assert reg[path].unit == unit, (path, reg[path].unit, unit)
+
+
+def test_manifest_names_commit_argv_flags():
+    m = manifest({}, argv=["jaxforce", "simulate"])
+    assert m["argv"] == ["jaxforce", "simulate"] and isinstance(m["xla_flags"], str)
+    assert m["git"] is None or len(m["git"]["commit"]) == 40

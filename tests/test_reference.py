@@ -31,3 +31,21 @@ def test_bad_reference():
         jf.Reference(kind="square")
     with pytest.raises(jf.ParameterError, match="Reference.freq"):
         jf.Reference(freq=-1.0)
+
+
+def test_labels_name_the_kind_with_units():
+    from jaxforce.reference import describe
+
+    assert describe(jf.Reference(kind="step", peak=0.3, t0=1.0)) == "step 0.3 N at 1 s"
+    assert describe(jf.sinusoid(0.2, offset=0.05)) == "sinusoid 0.2 Hz, 0.2 N peak, 0.05 N preload"
+    assert "Hz" not in describe(jf.Reference(kind="ramp"))
+
+
+def test_zero_reference_refused_unless_preloaded():
+    from jaxforce.reference import check_nonzero
+
+    for ref in (jf.sinusoid(0.0), jf.Reference(peak=0.0), jf.Reference(kind="step", t0=6.0)):
+        with pytest.raises(jf.ParameterError, match="F_d = 0 N at every step"):
+            check_nonzero(ref, 5.0)
+    check_nonzero(jf.sinusoid(0.0, offset=0.1), 5.0)
+    check_nonzero(jf.Reference(kind="step", t0=4.0), 5.0)

@@ -53,7 +53,7 @@ def main(argv=None) -> int:
     ap.add_argument("--dtype", choices=("float32", "float64"), default=None)
     ap.add_argument("--out", default="tuning/results/bench.json")
     args = ap.parse_args(argv)
-    from jaxforce.xla_env import apply
+    from jaxforce._xla.flags import apply
 
     apply(fast=True)  # the same XLA:CPU setting as the jaxforce CLI
     from . import config

@@ -32,7 +32,7 @@ def stability(ctrl, params: Any, world) -> dict:
     report = getattr(jaxforce, "stability_report", None)
     if report is None:  # the lead's module, before it is exported
         try:
-            from jaxforce.stability import stability_report as report  # noqa: PLC0415
+            from jaxforce.analysis.stability import stability_report as report  # noqa: PLC0415
         except ImportError:
             report = None
     if report is not None:
@@ -76,7 +76,8 @@ def spread(per: PerScenario, sc: Scenarios) -> dict:
         vals = np.array([red(np.asarray(src)[seeds == s]) for s in np.unique(seeds)])
         out[name] = {"mean": float(vals.mean()), "std": float(vals.std(ddof=1)) if len(vals) > 1 else 0.0,
                      "per_seed": vals.tolist()}
-    out["diverged"] = int(np.sum(np.asarray(per.code) != 0))
+    out["diverged"] = int(np.sum(jaxforce.is_diverged(np.asarray(per.code))))
+    out["not_ok"] = int(np.sum(np.asarray(per.code) != 0))
     out["n_scenarios"] = int(np.size(seeds))
     out["n_seeds"] = int(len(np.unique(seeds)))
     return out

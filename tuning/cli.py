@@ -16,13 +16,26 @@ import json
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", required=True, help="TOML config (tuning/configs/*.toml)")
     p.add_argument("--out", default=None, help="output folder (default: the config's output.dir)")
-    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from OUT/checkpoint.npz (an error when there is none)")
     p.add_argument("--check-grad", action="store_true", help="only compare autodiff with finite differences")
     p.add_argument("--dtype", choices=("float32", "float64"), default=None, help="override the config's dtype")
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--iterations", type=int, default=None)
-    p.add_argument("--lr", type=float, default=None)
-    p.add_argument("--batch-size", type=int, default=None)
+    p.add_argument("--seed", type=int, default=None,
+                   help="run seed (integer >= 0): minibatches, sensor-noise stream, smoothing offsets and the "
+                        "baseline's sampling; overrides the config's seed")
+    p.add_argument("--iterations", type=int, default=None,
+                   help="gradient steps (integer > 0); overrides optimizer.iterations")
+    p.add_argument("--lr", type=float, default=None,
+                   help="peak Adam learning rate in z (> 0; 0.05 = a 5 %% relative change of a log-space gain); "
+                        "overrides optimizer.lr")
+    p.add_argument("--batch-size", type=int, default=None,
+                   help="training scenarios per step (integer >= 0; 0 = all); overrides optimizer.batch_size")
+    p.add_argument("--estimator", default=None,
+                   help="gradient estimator: pathwise, smoothing, alpha_order, zero_order or trimmed; "
+                        "overrides optimizer.estimator")
+    p.add_argument("--per-scenario", default=None, metavar="AXIS", choices=("membrane",),
+                   help="tune one gain set per training membrane, all at once (vmapped); writes "
+                        "per_scenario.json/.md and params_<i>.json")
     p.add_argument("--no-baseline", action="store_true", help="skip the derivative-free baseline")
     p.add_argument("--stop-after", type=int, default=None,
                    help="stop after this many steps of this invocation (checkpointed; continue with --resume)")
@@ -37,10 +50,12 @@ def _overrides(args) -> dict:
         o["dtype"] = args.dtype
     if args.seed is not None:
         o["seed"] = args.seed
-    opt = {k: v for k, v in (("iterations", args.iterations), ("lr", args.lr), ("batch_size", args.batch_size))
-           if v is not None}
+    opt = {k: v for k, v in (("iterations", args.iterations), ("lr", args.lr), ("batch_size", args.batch_size),
+                             ("estimator", getattr(args, "estimator", None))) if v is not None}
     if opt:
         o["optimizer"] = opt
+    if getattr(args, "no_baseline", False):  # no baseline: its budget is not checked either
+        o["baseline"] = {"method": "none"}
     return o
 
 
@@ -63,6 +78,17 @@ def run(args) -> int:
             print(f"[{name}]")
             print(gradcheck.table(r))
         return 0 if res["exact"]["ok"] else 1
+    if args.per_scenario:
+        if args.resume or args.stop_after is not None:
+            from jaxforce import ParameterError
+
+            raise ParameterError("--per-scenario does not support --resume/--stop-after; allowed: a whole run")
+        rep = pipeline.run_per_scenario(cfg, args.out, by=args.per_scenario, progress=not args.quiet)
+        for i, r in enumerate(rep["rows"]):
+            print(f"{i:>3} {r['membrane'][:40]:<40} train {r['train_start']:.4g} -> {r['train_tuned']:.4g}  "
+                  f"held-out {r['heldout_start']:.4g} -> {r['heldout_tuned']:.4g}  certified {r['certified']}")
+        print(json.dumps({"out": str(args.out or cfg.out_dir), "total_s": round(rep["timing_s"], 1)}))
+        return 0
     ratio = args.grad_cost_ratio
     if ratio is None:
         ratio = pipeline.measured_grad_cost_ratio(method=pipeline.tuner_gradient_method(cfg))
@@ -79,6 +105,8 @@ def run(args) -> int:
             print(f"{which:>6} {sname:>8}: loss {sset['loss']:.4g}  RMSE {1e3 * sp['rmse']['mean']:.3f} mN  "
                   f"MaxAE {1e3 * sp['maxae']['mean']:.3f} mN (worst {1e3 * sp['maxae_worst']['mean']:.3f})  "
                   f"certified {c[which].get('certified')}")
+    if str(rep.get("picked", "")).startswith("start"):
+        print("gradient tuner: no iterate passed the stability certificate; its point is the START point")
     print(f"recommended (best_params.json): {rep['recommended']}")
     if rep.get("comparison"):
         print(rep["comparison"]["verdict"])

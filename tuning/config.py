@@ -90,11 +90,30 @@ class ScenarioConfig:
         _check_pos(where, "n_sampled", self.n_sampled, integer=True, allow_zero=True)
         for b in self.b_scale + self.m_scale:
             _check_pos(where, "b_scale/m_scale", b)
-        if not self.freqs or not self.seeds or not (self.membranes or self.n_sampled):
-            raise ParameterError(f"{where}: needs at least one frequency, one seed and one membrane")
+        if not self.freqs:
+            raise ParameterError(f"{where}.freqs is empty; allowed: a list of at least one frequency > 0 (Hz)")
+        if not self.seeds:
+            raise ParameterError(f"{where}.seeds is empty; allowed: a list of at least one integer >= 0")
+        if not (self.membranes or self.n_sampled):
+            raise ParameterError(f"{where}.membranes is empty and {where}.n_sampled = 0; allowed: at least one "
+                                 f"membrane preset {sorted(jaxforce.MEMBRANES)} or n_sampled >= 1")
+        if not self.b_scale or not self.m_scale:
+            raise ParameterError(f"{where}.b_scale/m_scale is empty; allowed: a list of at least one factor > 0")
         for s in self.seeds:
             if isinstance(s, bool) or not isinstance(s, int) or s < 0:
                 raise ParameterError(f"{where}.seeds: {s!r} must be an integer >= 0")
+
+    def n_membranes(self) -> int:
+        return len(self.membranes) + int(self.n_sampled)
+
+    def n_variations(self) -> int:
+        if len(self.b_scale) == len(self.m_scale) and len(self.b_scale) > 1:
+            return len(self.b_scale)
+        return len(self.b_scale) * len(self.m_scale)
+
+    def size(self) -> int:
+        """Number of scenarios of the set (known before anything is built)."""
+        return len(self.freqs) * self.n_membranes() * self.n_variations() * len(self.seeds)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -177,6 +196,21 @@ class OptimizerConfig:
         ``E[L(z + sigma eps)]``, whose gradient stays informative where the exact
         objective is rough on scales below ``sigma`` (see docs/tuning.md); the
         guard compares both points with the same offsets.
+      estimator: the gradient estimator (:mod:`tuning.estimators`), one of :data:`ESTIMATORS`:
+        ``pathwise`` (the exact autodiff gradient of the batch loss), ``smoothing`` (randomised
+        smoothing: the pathwise gradient at ``samples`` Gaussian offsets per scenario),
+        ``alpha_order`` (Suh et al. 2022: per scenario, the blend of the first-order and the
+        antithetic zero-order estimate of the smoothed gradient, weighted by their empirical
+        variances, with the robustness fallback to zero order), ``zero_order`` (antithetic
+        Gaussian perturbations, forward runs only), ``trimmed`` (smoothed pathwise gradients, with
+        the scenarios whose gradient norm exceeds ``trim_factor`` x the batch median left out of the
+        step: variance control against the oscillating loops' huge pathwise derivatives).
+      samples: samples per scenario and step for the sampling estimators (``alpha_order`` and
+        ``zero_order``: antithetic pairs, each pair 2 runs; ``alpha_order`` needs >= 2).
+      alpha_conf: ``alpha_order``'s robustness check: the first-order weight is kept only while
+        ``alpha |g1 - g0|`` is within ``alpha_conf`` standard errors of the difference
+        (``sqrt(V0 + V1)``), else 0 (zero order alone).
+      trim_factor: ``trimmed``: scenarios with gradient norm > trim_factor x median are left out.
       grad_mode: how the ``z``-gradient is computed: ``reverse`` (``jax.grad`` through the
         checkpointed simulation), ``forward`` (``jax.jacfwd``, one tangent per tuned scalar) or
         ``auto`` (forward when at most :data:`FORWARD_MODE_MAX_SCALARS` scalars are tuned, else
@@ -205,8 +239,12 @@ class OptimizerConfig:
     resample_noise: bool = True
     boundary_start: float = 2e-6
     boundary_end: float = 1e-8
-    smoothing_start: float = 0.0
-    smoothing_end: float = 0.0
+    smoothing_start: float | None = None
+    smoothing_end: float | None = None
+    estimator: str = "pathwise"
+    samples: int = 4
+    alpha_conf: float = 3.0
+    trim_factor: float = 3.0
     grad_mode: str = "auto"
     eval_every: int = 10
     max_consecutive_errors: int = 1000
@@ -229,12 +267,64 @@ class OptimizerConfig:
         _check_pos(w, "batch_size", self.batch_size, integer=True, allow_zero=True)
         _check_pos(w, "boundary_start", self.boundary_start, allow_zero=True)
         _check_pos(w, "boundary_end", self.boundary_end, allow_zero=True)
-        _check_pos(w, "smoothing_start", self.smoothing_start, allow_zero=True)
-        _check_pos(w, "smoothing_end", self.smoothing_end, allow_zero=True)
+        if self.smoothing_start is not None:
+            _check_pos(w, "smoothing_start", self.smoothing_start, allow_zero=True)
+        if self.smoothing_end is not None:
+            _check_pos(w, "smoothing_end", self.smoothing_end, allow_zero=True)
+        if self.estimator not in ESTIMATORS:
+            raise ParameterError(f"optimizer.estimator = {self.estimator!r} is not a known gradient estimator; "
+                                 f"allowed: {list(ESTIMATORS)}")
+        _check_pos(w, "samples", self.samples, integer=True)
+        if self.estimator == "alpha_order" and self.samples < 2:
+            raise ParameterError(f"optimizer.samples = {self.samples!r} must be >= 2 for estimator 'alpha_order' "
+                                 "(the per-scenario variances need two antithetic pairs)")
+        if self.estimator != "pathwise" and self.sigma_start <= 0:
+            raise ParameterError(f"optimizer.smoothing_start = {self.sigma_start!r} must be > 0 for estimator "
+                                 f"{self.estimator!r} (the std of its Gaussian offsets in z)")
+        if self.estimator in ("alpha_order", "zero_order") and self.sigma_end <= 0:
+            raise ParameterError(f"optimizer.smoothing_end = {self.sigma_end!r} must be > 0 for estimator "
+                                 f"{self.estimator!r} (its zero-order term divides by the std)")
+        _check_pos(w, "alpha_conf", self.alpha_conf)
+        if not (isinstance(self.trim_factor, (int, float)) and self.trim_factor >= 1):
+            raise ParameterError(f"optimizer.trim_factor = {self.trim_factor!r} must be a number >= 1")
         _choice(w, "grad_mode", self.grad_mode, ("auto", "reverse", "forward"))
         _check_pos(w, "eval_every", self.eval_every, integer=True, allow_zero=True)
         _check_pos(w, "max_consecutive_errors", self.max_consecutive_errors, integer=True)
 
+
+    @property
+    def sigma_start(self) -> float:
+        """The smoothing std at the first step (``smoothing_start``; unset: 0 for ``pathwise``, else 0.3)."""
+        if self.smoothing_start is not None:
+            return float(self.smoothing_start)
+        return 0.0 if self.estimator == "pathwise" else DEFAULT_SMOOTHING[0]
+
+    @property
+    def sigma_end(self) -> float:
+        if self.smoothing_end is not None:
+            return float(self.smoothing_end)
+        return 0.0 if self.estimator == "pathwise" else DEFAULT_SMOOTHING[1]
+
+    @property
+    def smooth(self) -> bool:
+        """Whether Gaussian offsets are drawn (a sampling estimator, or ``pathwise`` with legacy smoothing)."""
+        return self.estimator != "pathwise" or self.sigma_start > 0 or self.sigma_end > 0
+
+    @property
+    def n_samples(self) -> int:
+        """Offsets per scenario and step (1 for ``pathwise``)."""
+        return 1 if self.estimator == "pathwise" else int(self.samples)
+
+    def sims_per_step(self, batch: int) -> int:
+        """Simulations (scenario runs) one step costs: the estimator's runs, plus the guard's."""
+        from .estimators import runs_per_scenario
+
+        r = runs_per_scenario(self)
+        return batch * r * (2 if self.guard else 1)
+
+
+ESTIMATORS = ("pathwise", "smoothing", "alpha_order", "zero_order", "trimmed")
+DEFAULT_SMOOTHING = (0.3, 0.05)  # std of the Gaussian offsets in z (log-gain units), first -> last step
 
 # ``grad_mode = "auto"`` uses forward mode up to this many tuned scalars: its cost grows with the
 # number of tangents (6 scalars: 4.4-4.9x a forward pass, against 5.7-6.6x for checkpointed reverse
@@ -256,22 +346,33 @@ def uses_forward_mode(cfg: "OptimizerConfig", n_scalars: int) -> bool:
 
 @dataclasses.dataclass(frozen=True)
 class BaselineConfig:
-    """Derivative-free baseline on the same objective and simulation budget.
+    """Derivative-free baseline on the same objective, in the same ``z`` (so bounds are handled alike).
 
     Attributes:
-      method: ``cmaes``, ``random`` or ``none``.
-      popsize: candidates per generation (each costs one batch of simulations).
+      method: ``cmaes`` (pycma's ``cma.CMAEvolutionStrategy``, standard settings), ``random``
+        (Gaussian samples around the best point so far) or ``none``.
+      popsize: candidates per generation (each costs one batch of simulations); 0: pycma's
+        default ``4 + floor(3 ln n)`` for ``n`` tuned scalars.
       sigma0: initial step size in ``z`` (log space: 0.3 = about 35 %).
+      budget: simulations (scenario runs) the baseline may use; 0: as many as the gradient
+        tuner's run costs (``iterations x optimizer.sims_per_step``). Never exceeded: the baseline
+        runs ``budget // (popsize x batch)`` whole generations.
     """
 
     method: str = "cmaes"
-    popsize: int = 8
+    popsize: int = 0
     sigma0: float = 0.3
+    budget: int = 0
 
     def check(self) -> None:
         _choice("baseline", "method", self.method, ("cmaes", "random", "none"))
-        _check_pos("baseline", "popsize", self.popsize, integer=True)
+        _check_pos("baseline", "popsize", self.popsize, integer=True, allow_zero=True)
         _check_pos("baseline", "sigma0", self.sigma0)
+        _check_pos("baseline", "budget", self.budget, integer=True, allow_zero=True)
+
+    def population(self, n_scalars: int) -> int:
+        """Candidates per generation: ``popsize`` or pycma's default for ``n_scalars``."""
+        return int(self.popsize) if self.popsize else 4 + int(3 * math.log(n_scalars))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -284,6 +385,7 @@ class TuneConfig:
     params: tuple = ("gains.mu", "gains.alpha", "gains.beta", "rbf.kappa", "smc.rho", "smc.theta")
     bounds: dict = dataclasses.field(default_factory=dict)
     transforms: dict = dataclasses.field(default_factory=dict)
+    rbf_box: tuple = ()
     train: ScenarioConfig = ScenarioConfig()
     heldout: ScenarioConfig = ScenarioConfig(membranes=("two_layer",), n_sampled=4, membrane_seed=1, seeds=(100, 101))
     objective: ObjectiveConfig = ObjectiveConfig()
@@ -313,6 +415,19 @@ class TuneConfig:
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
 
+    def batch_size(self) -> int:
+        """Scenarios per step (``optimizer.batch_size``, 0 or more than the set: all)."""
+        n = self.train.size()
+        b = self.optimizer.batch_size
+        return n if b in (0, None) or b >= n else int(b)
+
+    def gradient_sims(self) -> int:
+        """Simulations the gradient tuner's whole run costs."""
+        return self.optimizer.iterations * self.optimizer.sims_per_step(self.batch_size())
+
+    def baseline_budget(self) -> int:
+        return int(self.baseline.budget) if self.baseline.budget else self.gradient_sims()
+
 
 def _sub(cls, data: Any, where: str, default=None):
     if data is None:
@@ -338,8 +453,8 @@ def from_dict(data: dict) -> TuneConfig:
     if unknown:
         raise ParameterError(f"config: unknown key(s) {unknown}; allowed: {sorted(_TOP)}")
     tune = data.get("tune", {})
-    if not isinstance(tune, dict) or set(tune) - {"params", "bounds", "transforms"}:
-        raise ParameterError("config [tune] allows params, bounds, transforms")
+    if not isinstance(tune, dict) or set(tune) - {"params", "bounds", "transforms", "rbf_box"}:
+        raise ParameterError("config [tune] allows params, bounds, transforms, rbf_box")
     out = data.get("output", {})
     if set(out) - {"dir", "checkpoint_every"}:
         raise ParameterError(f"config [output]: unknown key(s) {sorted(set(out) - {'dir', 'checkpoint_every'})}")
@@ -353,6 +468,7 @@ def from_dict(data: dict) -> TuneConfig:
         params=tuple(tune.get("params", d.params)),
         bounds=dict(tune.get("bounds", {})),
         transforms=dict(tune.get("transforms", {})),
+        rbf_box=tuple(tuple(r) if isinstance(r, (list, tuple)) else r for r in tune.get("rbf_box", ())),
         train=_sub(ScenarioConfig, data.get("train"), "train"),
         heldout=_sub(ScenarioConfig, data.get("heldout"), "heldout", d.heldout),
         objective=_sub(ObjectiveConfig, data.get("objective"), "objective"),
@@ -376,7 +492,37 @@ def check(cfg: TuneConfig) -> Reparam:
     cfg.optimizer.check()
     cfg.baseline.check()
     _check_pos("output", "checkpoint_every", cfg.checkpoint_every, integer=True)
-    return build_reparam(cfg)
+    rp = build_reparam(cfg)
+    if cfg.baseline.method != "none":
+        n = count_scalars(rp.init())
+        pop = cfg.baseline.population(n)
+        gen = pop * cfg.batch_size()
+        budget = cfg.baseline_budget()
+        if budget < gen:
+            field = "baseline.budget" if cfg.baseline.budget else "baseline.budget (0: the gradient tuner's simulations)"
+            raise ParameterError(
+                f"{field} = {budget} simulations is smaller than one {cfg.baseline.method} generation "
+                f"(popsize {pop} x {cfg.batch_size()} scenarios = {gen} simulations); allowed: >= {gen}")
+    return rp
+
+
+def _check_shapes(default: Any, params: Any, where: str) -> None:
+    """Every array leaf of ``params`` has the shape of the controller's default, except the number of RBF
+    centres (``centres (n, 3)`` with ``widths (n,)``)."""
+    from .reparam import leaf_paths
+
+    want, got = leaf_paths(default), leaf_paths(params)
+    for path, v in got.items():
+        if path not in want:
+            continue
+        ws, gs = np.shape(want[path]), np.shape(v)
+        if path.endswith("centres") and len(gs) == 2 and gs[1:] == ws[1:] and gs[0] >= 1:
+            continue
+        if path.endswith("widths") and len(gs) == 1 and "rbf.centres" in got:
+            if gs[0] == np.shape(got[path.rsplit(".", 1)[0] + ".centres"])[0]:
+                continue
+        if gs != ws:
+            raise ParameterError(f"{where}: {path} has shape {gs}; allowed: shape {ws}")
 
 
 def start_params(cfg: TuneConfig):
@@ -386,14 +532,54 @@ def start_params(cfg: TuneConfig):
         from jaxforce.io import load_params
 
         _, params = load_params(cfg.start_params, expect=cfg.controller)
+        _check_shapes(ctrl.default_params(), params, f"start_params {str(cfg.start_params)!r}")
     else:
         params = ctrl.default_params()
     return ctrl, params
 
 
+# The normalised RBF input box (chi / scale), lo and hi per coordinate (x, x', F'): tuned centres stay
+# inside it (bounded identity transform); the default 3x3x3 grid spans [0, 1] x [-1, 1] x [-1, 1].
+DEFAULT_RBF_BOX = ((-0.5, -1.5, -1.5), (1.5, 1.5, 1.5))
+
+
+def rbf_box(cfg: TuneConfig) -> tuple[np.ndarray, np.ndarray]:
+    box = cfg.rbf_box or DEFAULT_RBF_BOX
+    try:
+        a = np.asarray(box, dtype=float)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.shape != (2, 3) or not np.all(np.isfinite(a)) or not np.all(a[0] < a[1]):
+        raise ParameterError(f"tune.rbf_box = {cfg.rbf_box!r}; allowed: [[lo_x, lo_v, lo_dF], [hi_x, hi_v, hi_dF]] "
+                             "with finite lo < hi (normalised chi units)")
+    return a[0], a[1]
+
+
 def build_reparam(cfg: TuneConfig) -> Reparam:
+    from .reparam import get_path, leaf_paths, resolve_path
+
     _, params = start_params(cfg)
-    return Reparam.build(params, cfg.param_entries())
+    entries = cfg.param_entries()
+    paths = leaf_paths(params)
+    for e in entries:
+        path = resolve_path(params, e["name"])
+        if not path.endswith("centres"):
+            continue
+        lo, hi = rbf_box(cfg)
+        c = np.asarray(get_path(params, path), dtype=float)
+        outside = np.flatnonzero(np.any((c <= lo) | (c >= hi), axis=-1)) if c.ndim == 2 else []
+        if len(outside):
+            i = int(outside[0])
+            raise ParameterError(
+                f"tune: {path}[{i}] = {np.round(c[i], 6).tolist()} is outside the RBF input box "
+                f"(tune.rbf_box, strictly inside) lo = {lo.tolist()}, hi = {hi.tolist()}; "
+                f"{len(outside)} of {c.shape[0]} centres are outside")
+        if "lo" not in e:
+            e["lo"] = np.broadcast_to(lo, c.shape).tolist()
+            e["hi"] = np.broadcast_to(hi, c.shape).tolist()
+            e.setdefault("transform", "identity")
+    del paths
+    return Reparam.build(params, entries)
 
 
 def load(path: str | Path, overrides: dict | None = None) -> TuneConfig:

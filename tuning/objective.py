@@ -1,4 +1,4 @@
-"""The tuning objective: a batch of scenarios simulated with ``jax.vmap``, reduced to one scalar.
+"""The tuning objective: a batch of scenarios simulated with :func:`jaxforce.batch.vmap_runs`, reduced to one scalar.
 
 A scenario is (reference frequency, membrane, plant variation, noise seed).
 Batches are :class:`Scenarios` pytrees of equal-length arrays, so a new batch
@@ -20,6 +20,7 @@ import numpy as np
 
 import jaxforce
 from jaxforce import SimOptions
+from jaxforce.batch import vmap_runs  # the project's one batch runner (a drop-in for jax.vmap over runs)
 
 from .config import ObjectiveConfig, ScenarioConfig
 from .reparam import Reparam, leaf_paths
@@ -124,7 +125,7 @@ class PerScenario(NamedTuple):
     max_F: Any  # N
     tv_u: Any  # V
     effort: Any  # mean |u_n| over the effort window, V
-    code: Any  # status code, 0 ok
+    code: Any  # status code (jaxforce.STATUS_NAMES): 0 ok, diverged codes get the penalty, diagnoses keep J
 
 
 def has_boundary(params: Any) -> bool:
@@ -183,7 +184,7 @@ class Objective:
         duration = self.n_steps * w.Ts
         J = MN * (c.w_rmse * m.rmse + c.w_maxae * maxae_s + c.w_overshoot * jax.nn.relu(m.max_F - c.F_limit))
         J = J + c.w_effort * effort + c.w_tv * m.tv_u / duration
-        ok = r.status.code == 0
+        ok = ~jaxforce.is_diverged(r.status.code)  # a diagnosed run (limit cycle, ...) has complete metrics
         J = jnp.where(ok & jnp.isfinite(J), J, c.diverged_penalty)
         return PerScenario(J, m.rmse, m.maxae, maxae_s, m.max_F, m.tv_u, effort, r.status.code)
 
@@ -205,9 +206,9 @@ class Objective:
         scenario ``i`` runs at ``z + dz[i]`` (randomised smoothing, see :meth:`loss_and_grad`)."""
         if dz is None:
             params = self.params_at(z, boundary)
-            per = jax.vmap(lambda s: self.one(params, s))(sc)
+            per = vmap_runs(lambda s: self.one(params, s))(sc)
         else:
-            per = jax.vmap(lambda d, s: self.one(self.params_at(_shift(z, d), boundary), s))(dz, sc)
+            per = vmap_runs(lambda d, s: self.one(self.params_at(_shift(z, d), boundary), s))(dz, sc)
         return self.aggregate(self.scenario_loss(per.J)), per
 
     def loss_and_grad(self, z: dict, sc: Scenarios, boundary, clip, dz: dict | None = None, forward: bool = False
@@ -236,8 +237,9 @@ class Objective:
             per = self.one(params, s)
             return self.scenario_loss(per.J), per
 
-        (Ji, per), gi = jax.vmap(lambda z_, d, s: value_and_grad(lambda y: one_loss(y, d, s), forward)(z_),
-                                 in_axes=(None, 0, 0))(z, dz, sc)
+        # scenarios first: vmap_runs sizes the batch from its first batched argument (dz may be None)
+        (Ji, per), gi = vmap_runs(lambda s, d, z_: value_and_grad(lambda y: one_loss(y, d, s), forward)(z_),
+                                  in_axes=(0, 0, None))(sc, dz, z)
         loss, w = jax.value_and_grad(self.aggregate)(Ji)
         norms = jnp.sqrt(sum(jnp.sum(jnp.square(v).reshape(v.shape[0], -1), axis=1) for v in gi.values()))
         safe = jnp.where(norms > 0, norms, 1.0)
@@ -247,7 +249,7 @@ class Objective:
 
     def loss_params(self, params: Any, sc: Scenarios) -> tuple[Any, PerScenario]:
         """The same objective for fixed parameters (e.g. the shipped defaults)."""
-        per = jax.vmap(lambda s: self.one(params, s))(sc)
+        per = vmap_runs(lambda s: self.one(params, s))(sc)
         return self.aggregate(self.scenario_loss(per.J)), per
 
 
@@ -298,5 +300,8 @@ def summarize(per: PerScenario) -> dict:
         "maxae_worst": float(np.max(f(per.maxae))),
         "max_F": float(np.max(f(per.max_F))),
         "tv_u_mean": float(np.mean(f(per.tv_u))),
-        "diverged": int(np.sum(np.asarray(per.code) != 0)),
+        "diverged": int(np.sum(jaxforce.is_diverged(np.asarray(per.code)))),
+        "not_ok": int(np.sum(np.asarray(per.code) != 0)),
+        "status_counts": {name: int(np.sum(np.asarray(per.code) == c)) for c, name in jaxforce.STATUS_NAMES.items()
+                          if np.any(np.asarray(per.code) == c)},
     }

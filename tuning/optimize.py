@@ -30,8 +30,9 @@ import optax
 from jaxforce import ParameterError
 from jaxforce.io import atomic_savez
 
+from . import estimators
 from .config import OptimizerConfig, count_scalars, uses_forward_mode
-from .objective import Objective, Scenarios, smoothing_offsets, summarize, value_and_grad
+from .objective import Objective, Scenarios, summarize
 
 
 def lr_schedule(cfg: OptimizerConfig) -> optax.Schedule:
@@ -55,7 +56,7 @@ def make_optimizer(cfg: OptimizerConfig) -> optax.GradientTransformation:
 def smoothing_at(cfg: OptimizerConfig, it: int) -> float:
     """Randomised-smoothing std at step ``it``: linear from ``smoothing_start`` to ``smoothing_end``."""
     frac = it / max(1, cfg.iterations - 1)
-    return float(cfg.smoothing_start + (cfg.smoothing_end - cfg.smoothing_start) * frac)
+    return float(cfg.sigma_start + (cfg.sigma_end - cfg.sigma_start) * frac)
 
 
 def boundary_at(cfg: OptimizerConfig, it: int) -> float:
@@ -112,42 +113,42 @@ class Tuner:
         self.fault_steps = set(cfg.inject_nan_at)  # fault injection: steps whose loss becomes NaN
         # Offsets are passed at every step whenever smoothing is configured (zeros at sigma = 0), so
         # the step never retraces; without smoothing none are drawn.
-        self.smooth = cfg.smoothing_start > 0 or cfg.smoothing_end > 0
+        self.smooth = cfg.smooth
         opt = self.opt
 
-        def step(z, opt_state, sc, boundary, poison, step_scale, dz):
+        def step(z, opt_state, sc, boundary, poison, step_scale, dz, sigma):
             self.n_traces += 1
             forward = uses_forward_mode(cfg, count_scalars(z))
-            if cfg.scenario_clip > 0:
-                loss, per, g = objective.loss_and_grad(z, sc, boundary, cfg.scenario_clip, dz, forward)
-            else:
-                (loss, per), g = value_and_grad(lambda z_: objective.loss(z_, sc, boundary, dz), forward)(z)
+            loss, per, g, info = estimators.estimate(cfg, objective, z, sc, boundary, dz, sigma, forward)
             loss = loss + poison
             ok = jnp.isfinite(loss) & _tree_finite(g)
             g = jax.tree_util.tree_map(lambda a: jnp.where(ok, a, jnp.nan), g)
+            gnorm = {k: jnp.sqrt(jnp.sum(jnp.square(v))) for k, v in g.items()}
+            total = jnp.sqrt(sum(jnp.sum(jnp.square(v)) for v in g.values()))
             updates, opt_state = opt.update(g, opt_state, z)
             updates = jax.tree_util.tree_map(lambda u: step_scale * u, updates)
             z_new = optax.apply_updates(z, updates)
             if cfg.guard:
-                cand = objective.loss(z_new, sc, boundary, dz)[0]
+                cand = estimators.candidate_loss(cfg, objective, z_new, sc, boundary, dz)
                 accept = jnp.isfinite(cand) & (cand <= loss + cfg.guard_tol * jnp.abs(loss))
             else:
                 cand, accept = loss, jnp.asarray(True)
             # apply_if_finite already zeroes a non-finite update; the select keeps z bit-identical.
             move = ok & accept
             z_new = jax.tree_util.tree_map(lambda a, b: jnp.where(move, a, b), z_new, z)
-            gnorm = {k: jnp.sqrt(jnp.sum(jnp.square(v))) for k, v in g.items()}
-            return z_new, opt_state, loss, per, gnorm, ok, accept, cand
+            return z_new, opt_state, loss, per, gnorm, ok, accept, cand, total, info
 
+        self._core = step
         self._step = jax.jit(step)
 
     # -- state -------------------------------------------------------------
-    def init(self, z0: dict) -> TuneState:
+    def init(self, z0: dict, seed: int | None = None) -> TuneState:
         z0 = {k: jnp.asarray(v) for k, v in z0.items()}
-        return TuneState(z0, self.opt.init(z0), jax.random.PRNGKey(self.seed), 0, z0, math.inf, 0, 0, [])
+        key = jax.random.PRNGKey(self.seed if seed is None else seed)
+        return TuneState(z0, self.opt.init(z0), key, 0, z0, math.inf, 0, 0, [])
 
-    def batch(self, key) -> Scenarios:
-        sc = self.train
+    def batch(self, key, train: Scenarios | None = None) -> Scenarios:
+        sc = self.train if train is None else train
         k_sel, k_noise = jax.random.split(key)
         if self.batch_size < sc.size:
             idx = jax.random.choice(k_sel, sc.size, (self.batch_size,), replace=False)
@@ -156,46 +157,54 @@ class Tuner:
             sc = sc.with_keys(k_noise)
         return sc
 
-    def step(self, st: TuneState) -> TuneState:
+    def inputs(self, st: TuneState, train: Scenarios | None = None) -> tuple:
+        """The arrays of one step (batch, boundary, offsets, ...) and the next key: ``(args, key, meta)``."""
         it = st.iteration
         key, sub = jax.random.split(st.key)
-        sc = self.batch(sub)
+        sc = self.batch(sub, train)
         b = boundary_at(self.cfg, it)
         sigma = smoothing_at(self.cfg, it)
         # Smoothing offsets from a key of their own (fold_in), so that runs without smoothing keep
         # exactly the scenario and noise draws they had before smoothing existed.
-        dz = smoothing_offsets(jax.random.fold_in(sub, 7), st.z, sc.size, sigma) if self.smooth else None
+        dz = estimators.offsets(self.cfg, jax.random.fold_in(sub, 7), st.z, sc.size, sigma) if self.smooth else None
         poison = math.nan if it in self.fault_steps else 0.0
         dtype = jnp.result_type(float)
-        t0 = time.perf_counter()
-        z, opt_state, loss, per, gnorm, ok, accept, cand = self._step(
-            st.z, st.opt_state, sc, jnp.asarray(b, dtype), jnp.asarray(poison, dtype),
-            jnp.asarray(st.step_scale, dtype), dz)
+        args = (st.z, st.opt_state, sc, jnp.asarray(b, dtype), jnp.asarray(poison, dtype),
+                jnp.asarray(st.step_scale, dtype), dz, jnp.asarray(sigma, dtype))
+        return args, key, {"boundary": b, "sigma": sigma, "n": sc.size}
+
+    def post(self, st: TuneState, out: tuple, key, meta: dict, wall: float, certify: bool = True) -> TuneState:
+        """The next state from one step's outputs (host side: guard scale, certificate, history)."""
+        z, opt_state, loss, per, gnorm, ok, accept, cand, total, info = out
+        it = st.iteration
         loss = float(loss)
         ok, accept = bool(ok), bool(accept)
         certified = None
-        if self.cfg.guard and ok and accept and self.constraint is not None:
+        if certify and self.cfg.guard and ok and accept and self.constraint is not None:
             certified = bool(self.constraint(z))
             if not certified:
                 accept, z = False, st.z
         scale = st.step_scale
         if self.cfg.guard and ok:
             scale = min(1.0, scale * self.cfg.guard_grow) if accept else scale * self.cfg.guard_shrink
-        n_sims = sc.size * (2 if self.cfg.guard else 1)
-        wall = time.perf_counter() - t0
+        n_sims = self.cfg.sims_per_step(meta["n"])
         s = summarize(per)
+        total = float(total)
+        fin = lambda v: float(v) if math.isfinite(float(v)) else None  # NaN never reaches the history
         rec = {
             "iteration": it,
             "loss": loss if ok else None,
             "skipped": not ok,
-            "boundary": b,
-            "smoothing": sigma,
+            "boundary": meta["boundary"],
+            "smoothing": meta["sigma"],
             "lr": float(lr_schedule(self.cfg)(it)),
             "rmse": s["rmse_mean"],
             "maxae": s["maxae_mean"],
             "maxae_worst": s["maxae_worst"],
             "diverged": s["diverged"],
-            "grad_norm": {k: float(v) for k, v in gnorm.items()},
+            "grad_norm": {k: fin(v) for k, v in gnorm.items()},
+            "grad_norm_total": fin(total),
+            "clipped": bool(ok and total > self.cfg.clip_norm),
             "sims": st.sims + n_sims,
             "accepted": accept if self.cfg.guard else None,
             "certified": certified,
@@ -205,6 +214,10 @@ class Tuner:
             "values": {k: np.asarray(v).tolist() for k, v in self.obj.reparam.values(st.z).items()
                        if np.size(v) == 1},
         }
+        if self.cfg.estimator == "alpha_order":
+            rec["alpha"], rec["fallback"] = float(info["alpha"]), float(info["fallback"])
+        if self.cfg.estimator == "trimmed":
+            rec["trimmed"] = float(info["trimmed"])
         best_z, best_loss = st.best_z, st.best_loss
         if ok and loss < best_loss:
             best_z, best_loss = st.z, loss
@@ -212,6 +225,12 @@ class Tuner:
             rec["eval_exact"] = float(self.eval_fn(st.z))
         return TuneState(z, opt_state, key, it + 1, best_z, best_loss, st.n_skipped + (not ok),
                          st.sims + n_sims, st.history + [rec], scale)
+
+    def step(self, st: TuneState) -> TuneState:
+        args, key, meta = self.inputs(st)
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(self._step(*args))
+        return self.post(st, out, key, meta, time.perf_counter() - t0)
 
     def finish_eval(self, st: TuneState) -> TuneState:
         """The exact-sign objective at the final point (closes the monitoring curve)."""
@@ -244,10 +263,54 @@ class Tuner:
         return st
 
 
+class BatchedTuner:
+    """``N`` independent problems tuned at once: the tuner's jitted step ``vmap``-ped over problems.
+
+    Each problem has its own training batch (equal sizes), start point, PRNG stream, optimizer
+    state, guard step scale and history; the inputs of each problem's step are drawn by the very
+    code :meth:`Tuner.inputs` uses for a single run, so a problem tuned in a batch follows the
+    path it follows alone, to rounding (tested). The stability certificate of the guard is not
+    applied inside the batch (certify the results afterwards); the loss guard is.
+    """
+
+    def __init__(self, tuner: Tuner, trains: list[Scenarios]):
+        sizes = {t.size for t in trains}
+        if len(sizes) != 1:
+            raise ParameterError(f"tune_batched: every problem needs the same number of scenarios; got {sorted(sizes)}")
+        self.tuner, self.trains = tuner, list(trains)
+        self._step = jax.jit(jax.vmap(tuner._core, in_axes=(0, 0, 0, None, None, 0, 0, None)))
+
+    def init(self, z0s: list[dict], seeds: list[int]) -> list[TuneState]:
+        return [self.tuner.init(z, seed) for z, seed in zip(z0s, seeds)]
+
+    def step(self, states: list[TuneState]) -> list[TuneState]:
+        ins = [self.tuner.inputs(st, tr) for st, tr in zip(states, self.trains)]
+        args = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *[i[0] for i in ins])
+        shared = ins[0][0]
+        args = (args[0], args[1], args[2], shared[3], shared[4], args[5], args[6], shared[7])
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(self._step(*args))
+        wall = (time.perf_counter() - t0) / len(states)
+        return [self.tuner.post(st, jax.tree_util.tree_map(lambda a, i=i: a[i], out), key, meta, wall, certify=False)
+                for i, (st, (_, key, meta)) in enumerate(zip(states, ins))]
+
+    def run(self, states: list[TuneState], progress: bool = False) -> list[TuneState]:
+        from tqdm import tqdm
+
+        bar = tqdm(total=self.tuner.cfg.iterations, initial=states[0].iteration, disable=not progress,
+                   desc=f"tune x{len(states)}", dynamic_ncols=True)
+        while states[0].iteration < self.tuner.cfg.iterations:
+            states = self.step(states)
+            bar.update(1)
+        bar.close()
+        return states
+
+
 # -- checkpoints ---------------------------------------------------------------
 def fingerprint(config: dict) -> str:
     """Hash of the parts of a config that change the trajectory of the run."""
-    keep = {k: v for k, v in config.items() if k not in ("out_dir", "checkpoint_every", "name")}
+    # the baseline does not change the gradient tuner's trajectory (a run with --no-baseline resumes either way)
+    keep = {k: v for k, v in config.items() if k not in ("out_dir", "checkpoint_every", "name", "baseline")}
     return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxforce
+from jaxforce import ParameterError
 from jaxforce.io import ensure_writable_dir, manifest, save_params
 
 from . import certify as cert
@@ -91,6 +92,19 @@ def _grad_norm_summary(history: list) -> dict:
     return out
 
 
+def _bounds_hit(rp, z) -> dict:
+    """Tuned scalars pinned at a bound: ``{path: (side, bound value)}``."""
+    from .reparam import at_bound
+
+    vals = rp.values(z)
+    out = {}
+    for sp in rp.specs:
+        side = at_bound(sp, vals[sp.path])
+        if side:
+            out[sp.path] = (side, float(sp.lo if side == "lower" else sp.hi))
+    return out
+
+
 def check_grad(cfg: TuneConfig, n_scenarios: int = 2, h: float = 1e-4) -> dict:
     """Autodiff vs central differences at the start point, on the first ``n_scenarios`` training scenarios.
 
@@ -117,12 +131,15 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
                grad_cost_ratio: float | None = None) -> dict | None:
     """Tune, compare, certify and write the report; returns the report dict (None if stopped early)."""
     t_start = time.perf_counter()
+    ck = Path(out_dir or cfg.out_dir) / CHECKPOINT
+    if resume and not ck.exists():
+        raise ParameterError(f"--resume: no checkpoint at {str(ck)!r}; nothing to resume (drop --resume to start "
+                             "fresh, or give the --out folder of the interrupted run)")
     out = ensure_writable_dir(out_dir or cfg.out_dir)
     s = setup(cfg)
     fp = fingerprint(cfg.as_dict())
-    ck = out / CHECKPOINT
     z0 = s.reparam.init()
-    if resume and ck.exists():
+    if resume:
         st = load_checkpoint(ck, s.tuner, z0, fp)
         if progress:
             print(f"resuming from {ck} at iteration {st.iteration}")
@@ -158,9 +175,9 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
             return s.tuner.batch(sub)
 
         t1 = time.perf_counter()
-        b = run_baseline(s.train_obj, batch_fn, z0, method=cfg.baseline.method, popsize=cfg.baseline.popsize,
-                         sigma0=cfg.baseline.sigma0, budget=st.sims, seed=cfg.seed, eval_fn=s.eval_train,
-                         progress=progress)
+        b = run_baseline(s.train_obj, batch_fn, z0, method=cfg.baseline.method,
+                         popsize=cfg.baseline.population(count_scalars(z0)), sigma0=cfg.baseline.sigma0,
+                         budget=cfg.baseline_budget(), seed=cfg.seed, eval_fn=s.eval_train, progress=progress)
         base_s = time.perf_counter() - t1
         base_params = cert.exact(s.reparam.to_params(b["z"]))
 
@@ -171,7 +188,8 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
                      "tuned": cert.certify(s.ctrl, p_tuned, world, sets)}
     if base_params is not None:
         certification["baseline"] = cert.certify(s.ctrl, base_params, world, sets)
-        comparison = _compare(st, b, s.eval_train(z0), tune_s, grad_cost_ratio,
+        comparison = _compare(st, b, s.eval_train(z0), tune_s, grad_cost_ratio, picked=pick,
+                              returned_loss=exact_loss.get(pick, s.eval_train(z0)),
                               base_ok=(not jax.config.jax_enable_x64) or cert.certified(
                                   certification["baseline"]["stability"], cfg.optimizer.radius_max),
                               grad_heldout=certification["tuned"]["sets"]["heldout"]["loss"],
@@ -180,7 +198,7 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
     rep_fn = getattr(jaxforce, "stability_report", None)
     if rep_fn is None:
         try:
-            from jaxforce.stability import stability_report as rep_fn  # noqa: PLC0415
+            from jaxforce.analysis.stability import stability_report as rep_fn  # noqa: PLC0415
         except ImportError:
             rep_fn = None
     if rep_fn is not None:
@@ -201,12 +219,12 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
     usable = [w for w, c in certification.items() if (c["certified"] or not x64) and math.isfinite(train_loss[w])]
     recommended = min(usable, key=train_loss.get) if usable else "start"
     chosen = {"start": p_start, "tuned": p_tuned, "baseline": base_params}[recommended]
-    save_params(out / "gradient_params.json", s.ctrl.name, p_tuned, tuned_by="jaxforce tune (gradient, Adam)",
+    save_params(out / "gradient_params.json", s.ctrl.name, p_tuned, Ts=s.train_obj.world.Ts, tuned_by="jaxforce tune (gradient, Adam)",
                 config=cfg.name, picked=pick)
     if base_params is not None:
-        save_params(out / "baseline_params.json", s.ctrl.name, base_params,
+        save_params(out / "baseline_params.json", s.ctrl.name, base_params, Ts=s.train_obj.world.Ts,
                     tuned_by=f"jaxforce tune (derivative-free baseline, {cfg.baseline.method})", config=cfg.name)
-    save_params(out / "best_params.json", s.ctrl.name, chosen, tuned_by=f"jaxforce tune (recommended: {recommended})",
+    save_params(out / "best_params.json", s.ctrl.name, chosen, Ts=s.train_obj.world.Ts, tuned_by=f"jaxforce tune (recommended: {recommended})",
                 config=cfg.name)
     rep = {
         "name": cfg.name,
@@ -240,24 +258,38 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
         "timing": {"tune_s": tune_s, "baseline_s": base_s, "certify_s": certify_s,
                    "total_s": time.perf_counter() - t_start},
         "history": st.history,
+        "clip_norm": cfg.optimizer.clip_norm,
+        "clipped_steps": sum(bool(r.get("clipped")) for r in st.history),
+        "estimator": cfg.optimizer.estimator,
+        "bounds_hit": _bounds_hit(s.reparam, z_tuned),
         "manifest": manifest(cfg.as_dict(), cfg.seed, fingerprint=fp),
     }
     report.write(rep, out)
     return rep
 
 
-def _compare(st, b: dict, start_loss: float, tune_s: float, ratio: float | None, *, base_ok: bool = True,
+def _compare(st, b: dict, start_loss: float, tune_s: float, ratio: float | None, *, picked: str = "final",
+             returned_loss: float | None = None, base_ok: bool = True,
              grad_heldout: float | None = None, base_heldout: float | None = None) -> dict:
-    batch = st.history[0]["sims"]
-    gs = [(r["iteration"] * batch, r["eval_exact"]) for r in st.history if "eval_exact" in r]
+    per_step = st.history[0]["sims"]  # the eval at iteration i is of the point before step i
+    gs = [(r["iteration"] * per_step, r["eval_exact"]) for r in st.history if "eval_exact" in r]
+    if not gs or gs[0][0] != 0:
+        gs = [(0, start_loss)] + gs
     last = st.history[-1]
     if "eval_exact_final" in last:
         gs.append((st.sims, last["eval_exact_final"]))
-    bs = [(0, start_loss)] + [(r["sims"], r["eval_exact"]) for r in b["history"]]
-    g_final, b_final = gs[-1][1], bs[-1][1]
-    reach = next((n for n, v in gs if v <= b_final), None)
+    bs = [(0, start_loss)] + [(r["sims"], r["eval_exact"]) for r in b["history"] if "eval_exact" in r]
+    no_point = picked.startswith("start")
+    # The headline uses the point the tuner returns: the start when no iterate passed the certificate.
+    g_final = start_loss if no_point else (returned_loss if returned_loss is not None else gs[-1][1])
+    b_final = bs[-1][1]
+    reach = None if no_point else next((n for n, v in gs if v <= b_final), None)
     factor = (b["sims"] / reach) if reach else (math.inf if reach == 0 else None)
-    if g_final < b_final and factor is not None and factor >= 5:
+    if no_point:
+        verdict = ("No gradient iterate passed the stability certificate: the gradient tuner returns the START point "
+                   f"(objective {start_loss:.4g}); it did not improve on it. The baseline ends at {b_final:.4g}. "
+                   "Target NOT met.")
+    elif g_final < b_final and factor is not None and factor >= 5:
         verdict = (f"At equal simulations the gradient tuner ends lower ({g_final:.4g} vs {b_final:.4g}) and reaches "
                    f"the baseline's final objective after {reach} simulations, {factor:.1f}x fewer than the "
                    f"baseline's {b['sims']}: target met.")
@@ -277,14 +309,60 @@ def _compare(st, b: dict, start_loss: float, tune_s: float, ratio: float | None,
         better = "gradient tuner" if grad_heldout < base_heldout else "baseline"
         verdict += (f" On the held-out scenarios the {better} is better ({grad_heldout:.4g} for the gradient "
                     f"tuner vs {base_heldout:.4g}; the configured objective, not the arithmetic means of RMSE "
-                    "and MaxAE, which the tables give). docs/tuning.md discusses where the pathwise gradient "
-                    "fails (oscillating loops, a rough objective) and what randomised smoothing changes.")
-    return {"method": b["method"], "budget_sims": st.sims, "grad_sims": st.sims, "base_sims": b["sims"],
-            "grad_final": g_final, "base_final": b_final, "reach_sims": reach, "factor": factor,
+                    "and MaxAE, which the tables give).")
+    return {"method": b["method"], "budget_sims": b.get("budget", st.sims), "grad_sims": st.sims,
+            "base_sims": b["sims"], "grad_final": g_final, "base_final": b_final, "reach_sims": reach,
+            "factor": factor, "picked": picked,
             "grad_wall_s": tune_s, "base_wall_s": b["wall_s"], "grad_cost_ratio": ratio if ratio else float("nan"),
             "grad_curve": {"sims": [n for n, _ in gs], "loss": [v for _, v in gs]},
             "base_curve": {"sims": [n for n, _ in bs], "loss": [v for _, v in bs]},
             "popsize": b["popsize"], "generations": b["generations"], "verdict": verdict}
+
+
+def run_per_scenario(cfg: TuneConfig, out_dir: str | Path | None = None, *, by: str = "membrane",
+                     progress: bool = True) -> dict:
+    """``jaxforce tune --per-scenario membrane``: one gain set per training membrane, tuned at once
+    (:func:`tuning.batched.tune_batched`), each evaluated on its own membrane under the held-out
+    frequencies and seeds; writes ``per_scenario.json``/``.md`` and ``params_<i>.json``."""
+    from .batched import scenarios_for_membrane, split_by_membrane, tune_batched
+
+    if by != "membrane":
+        raise ParameterError(f"--per-scenario = {by!r}; allowed: ['membrane']")
+    t0 = time.perf_counter()
+    out = ensure_writable_dir(out_dir or cfg.out_dir)
+    problems, names = split_by_membrane(cfg.train)
+    res = tune_batched(cfg, problems, progress=progress)
+    ctrl, params0 = start_params(cfg)
+    rp = build_reparam(cfg)
+    ho_obj = make_objective(ctrl, rp, cfg.heldout, cfg.objective, checkpoint=False)
+    rows = []
+    for i, (r, sc, name) in enumerate(zip(res, problems, names)):
+        lam, gamma, nu = (float(np.asarray(a)[0]) for a in (sc.lam, sc.gamma, sc.nu))
+        ho = scenarios_for_membrane(cfg.heldout, lam, gamma, nu)
+        world = ho_obj.world.replace(membrane=ho_obj.world.membrane.replace(lam=lam, gamma=gamma, nu=nu))
+        stab = cert.stability(ctrl, r["params"], world)
+        rows.append({"membrane": name, "lam": lam, "gamma": gamma, "nu": nu, "values": r["values"],
+                     "train_start": r["start_objective"], "train_tuned": r["objective"], "picked": r["picked"],
+                     "heldout_start": cert.evaluate(ho_obj, params0, ho)[0],
+                     "heldout_tuned": cert.evaluate(ho_obj, r["params"], ho)[0],
+                     "certified": cert.certified(stab, cfg.optimizer.radius_max), "sims": r["sims"],
+                     "skipped": r["skipped"]})
+        save_params(out / f"params_{i}.json", ctrl.name, r["params"], Ts=world.Ts, tuned_by="jaxforce tune --per-scenario membrane",
+                    config=cfg.name, membrane=name)
+    rep = {"name": cfg.name, "by": by, "rows": rows, "timing_s": time.perf_counter() - t0,
+           "manifest": manifest(cfg.as_dict(), cfg.seed, fingerprint=fingerprint(cfg.as_dict()))}
+    from jaxforce.io import atomic_write_text, write_json
+
+    write_json(out / "per_scenario.json", rep)
+    L = [f"# Per-membrane tuning: {cfg.name}", "", f"{len(rows)} problems tuned at once (`--per-scenario {by}`); "
+         "objective as configured, exact sign; held-out: the held-out frequencies and seeds on the same membrane.",
+         "", "| # | membrane | train start | train tuned | held-out start | held-out tuned | certified |",
+         "|---|---|---|---|---|---|---|"]
+    for i, r in enumerate(rows):
+        L.append(f"| {i} | {r['membrane']} | {r['train_start']:.4g} | {r['train_tuned']:.4g} | "
+                 f"{r['heldout_start']:.4g} | {r['heldout_tuned']:.4g} | {r['certified']} |")
+    atomic_write_text(out / "per_scenario.md", "\n".join(L) + "\n")
+    return rep
 
 
 # The rows of ``python -m tuning.bench`` for the tuner's two gradient modes (the reverse one runs

@@ -72,7 +72,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if any(s <= 0 for s in a.steps):
         ap.error(f"--steps must be > 0; got {a.steps}")
-    from jaxforce.xla_env import apply
+    from jaxforce._xla.flags import apply
 
     apply()
     import jax

@@ -38,6 +38,8 @@ import numpy as np
 
 import jaxforce
 from jaxforce import ParameterError
+from jaxforce.paths import get_path, leaf_paths, set_paths
+from jaxforce.paths import resolve_path as _resolve
 
 TRANSFORMS = ("auto", "log", "shifted_log", "identity")
 
@@ -54,55 +56,9 @@ class Spec(NamedTuple):
     hi: float | None = None
 
 
-def leaf_paths(params: Any, prefix: str = "") -> dict[str, Any]:
-    """Every numeric leaf of a parameter dataclass, by dotted path (static fields skipped)."""
-    out = {}
-    for f in dataclasses.fields(params):
-        if f.metadata.get("static"):
-            continue
-        v = getattr(params, f.name)
-        path = f"{prefix}{f.name}"
-        if dataclasses.is_dataclass(v):
-            out.update(leaf_paths(v, path + "."))
-        else:
-            out[path] = v
-    return out
-
-
 def resolve_path(params: Any, name: str) -> str:
     """The full dotted path for ``name`` (``"kappa"`` -> ``"rbf.kappa"``); ParameterError if unknown or ambiguous."""
-    paths = leaf_paths(params)
-    if name in paths:
-        return name
-    hits = [p for p in paths if p.split(".")[-1] == name or p.endswith("." + name)]
-    if len(hits) == 1:
-        return hits[0]
-    kind = type(params).__name__
-    if not hits:
-        raise ParameterError(f"tune: parameter {name!r} is not a field of {kind}; allowed: {sorted(paths)}")
-    raise ParameterError(f"tune: parameter {name!r} is ambiguous in {kind}: {sorted(hits)}; give the full path")
-
-
-def get_path(params: Any, path: str) -> Any:
-    obj = params
-    for part in path.split("."):
-        obj = getattr(obj, part)
-    return obj
-
-
-def set_paths(params: Any, values: dict[str, Any]) -> Any:
-    """A copy of ``params`` with the leaves at the given dotted paths replaced (works on tracers)."""
-    nested: dict = {}
-    for path, v in values.items():
-        head, _, rest = path.partition(".")
-        nested.setdefault(head, {})[rest] = v
-    kw = {}
-    for head, sub in nested.items():
-        if "" in sub:
-            kw[head] = sub[""]
-        else:
-            kw[head] = set_paths(getattr(params, head), sub)
-    return dataclasses.replace(params, **kw)
+    return _resolve(params, name, where="tune")
 
 
 def _auto_transform(params: Any, path: str, value: np.ndarray) -> str:
@@ -123,27 +79,56 @@ def make_spec(params: Any, name: str, transform: str = "auto", lo: float | None 
     if transform == "auto":
         transform = _auto_transform(params, path, value)
     for side, b in (("lo", lo), ("hi", hi)):
-        if b is not None and not (isinstance(b, (int, float)) and math.isfinite(b)):
+        if b is None:
+            continue
+        try:
+            arr = np.asarray(b, dtype=float)
+        except (TypeError, ValueError):
+            arr = None
+        if arr is None or not np.all(np.isfinite(arr)):
             raise ParameterError(f"tune: bound {side} of {path!r} = {b!r} must be a finite number")
+        if arr.ndim and np.broadcast_shapes(arr.shape, value.shape) != value.shape:
+            raise ParameterError(f"tune: bound {side} of {path!r} has shape {arr.shape}; allowed: a number or "
+                                 f"an array broadcastable to the parameter's shape {value.shape}")
     if (lo is None) != (hi is None):
         raise ParameterError(f"tune: {path!r} needs both bounds lo and hi, or neither (got lo={lo}, hi={hi})")
     if lo is not None:
-        if not lo < hi:
-            raise ParameterError(f"tune: bounds of {path!r} are inverted or empty: lo = {lo:g} >= hi = {hi:g}")
+        alo, ahi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+        if not np.all(alo < ahi):
+            raise ParameterError(f"tune: bounds of {path!r} are inverted or empty: lo = {_fmt(lo)} >= hi = {_fmt(hi)}")
         floor = {"log": 0.0, "shifted_log": -1.0}.get(transform)
-        if floor is not None and lo <= floor:
+        if floor is not None and np.any(alo <= floor):
             raise ParameterError(
-                f"tune: lower bound of {path!r} = {lo:g} must be > {floor:g} for the {transform} transform"
+                f"tune: lower bound of {path!r} = {_fmt(lo)} must be > {floor:g} for the {transform} transform"
             )
-        if np.any(value < lo) or np.any(value > hi):
+        bad = (value < alo) | (value > ahi)
+        if np.any(bad):
+            i = int(np.flatnonzero(np.broadcast_to(bad, value.shape).ravel())[0])
             raise ParameterError(
-                f"tune: start value of {path!r} = {value.ravel()[0]:g} is outside its bounds [{lo:g}, {hi:g}]"
+                f"tune: start value of {path!r} = {value.ravel()[i]:g} (element {i}) is outside its bounds "
+                f"[{_fmt(lo)}, {_fmt(hi)}]"
             )
     if transform == "log" and np.any(value <= 0):
         raise ParameterError(f"tune: {path!r} = {value.ravel()[0]:g} must be > 0 to be tuned in log space")
     if transform == "shifted_log" and np.any(value <= -1):
         raise ParameterError(f"tune: {path!r} = {value.ravel()[0]:g} must be > -1 (Hurwitz) for shifted_log")
-    return Spec(path, transform, None if lo is None else float(lo), None if hi is None else float(hi))
+    return Spec(path, transform, _bound(lo), _bound(hi))
+
+
+def _fmt(b) -> str:
+    a = np.asarray(b, dtype=float)
+    return f"{float(a):g}" if a.ndim == 0 else f"array{a.shape} in [{a.min():g}, {a.max():g}]"
+
+
+def _bound(b):
+    """A bound as stored in a :class:`Spec`: a float, a nested tuple (array bounds) or None."""
+    if b is None:
+        return None
+    a = np.asarray(b, dtype=float)
+    if a.ndim == 0:
+        return float(a)
+    tup = lambda x: tuple(tup(y) for y in x) if isinstance(x, list) else x
+    return tup(a.tolist())
 
 
 def _logit(u):
@@ -152,37 +137,55 @@ def _logit(u):
 
 
 def _forward(spec: Spec, z):
-    t, lo, hi = spec.transform, spec.lo, spec.hi
-    if lo is None:
+    t = spec.transform
+    if spec.lo is None:
         if t == "log":
             return jnp.exp(z)
         if t == "shifted_log":
             return -1.0 + jnp.exp(z)
         return z
+    lo, hi = np.asarray(spec.lo, dtype=float), np.asarray(spec.hi, dtype=float)
     sig = jax.nn.sigmoid(z)
     if t == "log":
-        v = jnp.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * sig)
+        v = jnp.exp(np.log(lo) + (np.log(hi) - np.log(lo)) * sig)
     elif t == "shifted_log":
-        v = -1.0 + jnp.exp(math.log1p(lo) + (math.log1p(hi) - math.log1p(lo)) * sig)
+        v = -1.0 + jnp.exp(np.log1p(lo) + (np.log1p(hi) - np.log1p(lo)) * sig)
     else:
         v = lo + (hi - lo) * sig
     return jnp.clip(v, lo, hi)  # rounding of exp/log may overshoot a bound by an ulp
 
 
 def _inverse(spec: Spec, p: np.ndarray) -> np.ndarray:
-    t, lo, hi = spec.transform, spec.lo, spec.hi
+    t = spec.transform
     p = np.asarray(p, dtype=float)
-    if lo is None:
+    if spec.lo is None:
         if t == "log":
             return np.log(p)
         if t == "shifted_log":
             return np.log1p(p)
         return p
+    lo, hi = np.asarray(spec.lo, dtype=float), np.asarray(spec.hi, dtype=float)
     if t == "log":
-        return _logit((np.log(p) - math.log(lo)) / (math.log(hi) - math.log(lo)))
+        return _logit((np.log(p) - np.log(lo)) / (np.log(hi) - np.log(lo)))
     if t == "shifted_log":
-        return _logit((np.log1p(p) - math.log1p(lo)) / (math.log1p(hi) - math.log1p(lo)))
+        return _logit((np.log1p(p) - np.log1p(lo)) / (np.log1p(hi) - np.log1p(lo)))
     return _logit((p - lo) / (hi - lo))
+
+
+def at_bound(spec: Spec, value, rtol: float = 1e-3) -> str | None:
+    """``"lower"``/``"upper"`` when a bounded scalar parameter sits within ``rtol`` of the range at a bound
+    (the sigmoid is saturated there, so its gradient in ``z`` vanishes), else None."""
+    if spec.lo is None or np.ndim(spec.lo) or np.size(value) != 1:
+        return None
+    lo, hi, v = float(spec.lo), float(spec.hi), float(np.asarray(value))
+    if spec.transform == "log":
+        lo, hi, v = math.log(lo), math.log(hi), math.log(max(v, 1e-300))
+    span = hi - lo
+    if v - lo <= rtol * span:
+        return "lower"
+    if hi - v <= rtol * span:
+        return "upper"
+    return None
 
 
 @dataclasses.dataclass(frozen=True)

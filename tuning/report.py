@@ -27,7 +27,12 @@ def markdown(rep: dict) -> str:
              f"(other membranes and noise seeds). Wall time {t['total_s']:.1f} s "
              f"(gradient tuner {t['tune_s']:.1f} s, baseline {t.get('baseline_s', 0):.1f} s, "
              f"certification {t['certify_s']:.1f} s).")
-    L.append(f"Skipped (non-finite) steps: {rep['optimizer']['skipped']}.")
+    L.append(f"Gradient estimator: `{rep.get('estimator', 'pathwise')}`. Skipped (non-finite) steps: "
+             f"{rep['optimizer']['skipped']}. Steps whose gradient was clipped to norm {rep.get('clip_norm')}: "
+             f"{rep.get('clipped_steps', 0)} of {len(rep['history'])} (the plotted norms are the raw ones).")
+    for k, (side, b) in (rep.get("bounds_hit") or {}).items():
+        L.append(f"`{k}` ends pinned at its {side} bound {b:g}: the bounded transform's sigmoid is saturated "
+                 "there, so its z-gradient vanishes; widen the bound if the optimum lies beyond it.")
     if rep.get("certification_note"):
         L.append(f"**{rep['certification_note']}**")
     L.append(f"Gradient tuner's point: `{rep['picked']}` iterate (certified: {rep.get('candidates_certified')}). "
@@ -101,18 +106,7 @@ def plots(rep: dict, out: Path) -> None:
     import matplotlib.pyplot as plt
 
     h = rep["history"]
-    it = [r["iteration"] for r in h]
-    loss = [np.nan if r["loss"] is None else r["loss"] for r in h]
-    fig, ax = plt.subplots(1, 2, figsize=(9, 3.2), dpi=80)
-    ax[0].plot(it, loss, label="batch loss (smoothed sign)")
-    ev = [(r["iteration"], r["eval_exact"]) for r in h if "eval_exact" in r]
-    if ev:
-        ax[0].plot(*zip(*ev), "o-", label="train objective, exact sign")
-    ax[0].set_xlabel("iteration"), ax[0].set_ylabel("objective"), ax[0].legend(fontsize=7)
-    for k in h[0]["grad_norm"]:
-        ax[1].semilogy(it, [max(r["grad_norm"][k], 1e-12) for r in h], label=k)
-    ax[1].set_xlabel("iteration"), ax[1].set_ylabel("|dL/dz|"), ax[1].legend(fontsize=6)
-    fig.tight_layout()
+    fig = history_figure(h, rep.get("clip_norm"), rep.get("bounds_hit", {}), plt)
     fig.savefig(out / "loss.png")
     plt.close(fig)
     cmp_ = rep.get("comparison")
@@ -140,6 +134,61 @@ def plots(rep: dict, out: Path) -> None:
     fig.tight_layout()
     fig.savefig(out / "before_after.png")
     plt.close(fig)
+
+
+def history_figure(h: list, clip_norm: float | None, bounds_hit: dict, plt):
+    """Tuning history: batch loss, exact-sign training objective and its best so far (mN); gradient norms
+    with the clip level and a note on clipped steps; per-parameter trajectories relative to the start,
+    with a note for a parameter pinned at a bound."""
+    it = np.array([r["iteration"] for r in h])
+    loss = np.array([np.nan if r["loss"] is None else r["loss"] for r in h], dtype=float)
+    fig, ax = plt.subplots(1, 3, figsize=(13.5, 3.6), dpi=80)
+    ax[0].plot(it, loss, lw=1, label="batch loss (smoothed sign)")
+    ev = [(r["iteration"], r["eval_exact"]) for r in h if "eval_exact" in r]
+    if ev:
+        e_it, e_v = map(np.array, zip(*ev))
+        ax[0].plot(e_it, e_v, "o-", ms=3, label="training objective, exact sign")
+        ax[0].step(e_it, np.minimum.accumulate(e_v), where="post", color="k", lw=1.5, label="best so far (exact)")
+    else:
+        fin = np.where(np.isfinite(loss), loss, np.inf)
+        ax[0].step(it, np.minimum.accumulate(fin), where="post", color="k", lw=1.5, label="best so far (batch)")
+    ax[0].set_xlabel("iteration"), ax[0].set_ylabel("objective (force terms in mN)"), ax[0].legend(fontsize=7)
+    keys = list(h[0]["grad_norm"])
+    for k in keys:
+        v = [r["grad_norm"].get(k) for r in h]
+        ax[1].semilogy(it, [np.nan if x is None else max(x, 1e-12) for x in v], lw=1, label=k)
+    tot = [r.get("grad_norm_total") for r in h]
+    if any(t is not None for t in tot):
+        ax[1].semilogy(it, [np.nan if t is None else max(t, 1e-12) for t in tot], "k-", lw=1.5, label="total")
+    notes = []
+    if clip_norm:
+        ax[1].axhline(clip_norm, color="r", ls="--", lw=1, label=f"clip_norm = {clip_norm:g}")
+        n_clip = sum(bool(r.get("clipped")) for r in h)
+        if n_clip:
+            notes.append(f"{n_clip} of {len(h)} steps clipped: the update uses the gradient rescaled to norm "
+                         f"{clip_norm:g}; the curves show the raw norms")
+    n_skip = sum(bool(r.get("skipped")) for r in h)
+    if n_skip:
+        notes.append(f"{n_skip} non-finite steps skipped (not plotted)")
+    if notes:
+        ax[1].text(0.02, 0.02, "\n".join(notes), transform=ax[1].transAxes, fontsize=6.5, va="bottom",
+                   bbox=dict(fc="w", ec="0.7", alpha=0.85))
+    ax[1].set_xlabel("iteration"), ax[1].set_ylabel("|dL/dz| (per parameter, raw)"), ax[1].legend(fontsize=6)
+    vals = [r.get("values", {}) for r in h]
+    names = list(vals[0]) if vals and vals[0] else []
+    for k in names:
+        v = np.array([x.get(k, np.nan) for x in vals], dtype=float)
+        ax[2].plot(it, v / v[0] if v[0] else v, lw=1.2, label=k)
+    pinned = [f"{k} pinned at its {side} bound {b:g}: sigmoid saturated, its z-gradient vanishes there"
+              for k, (side, b) in bounds_hit.items()]
+    if pinned:
+        ax[2].text(0.02, 0.02, "\n".join(pinned), transform=ax[2].transAxes, fontsize=6.5, va="bottom",
+                   bbox=dict(fc="w", ec="0.7", alpha=0.85))
+    ax[2].set_xlabel("iteration"), ax[2].set_ylabel("scalar parameter / start value"), ax[2].set_yscale("log")
+    if names:
+        ax[2].legend(fontsize=6)
+    fig.tight_layout()
+    return fig
 
 
 def write(rep: dict, out: Path) -> None:

@@ -18,7 +18,7 @@ elementwise kernels (RK4 stages, the Hunt-Crossley power, friction, RBF
 features) then run 8 float64 lanes per instruction instead of 4: 1.3-1.4x
 float64 sweep throughput with a swept Hunt-Crossley exponent, 1.0-1.1x with it
 fixed, in interleaved runs; bitwise-identical results
-(``python -m jaxforce.sweep_bench`` measures it in the same run). A
+(``python -m jaxforce.sweep.bench`` measures it in the same run). A
 ``--xla_cpu_prefer_vector_width`` the user already put in ``XLA_FLAGS`` is
 kept.
 """

@@ -1,24 +1,29 @@
-"""Stability checks of the paper's conditions, as a report object.
+"""Stability checks of the paper's conditions, as a report with one verdict per condition.
 
-* **Property 1 (Hurwitz)**: ``s^2 + k_mu s + k_beta`` with ``k_mu = (1 + mu)/alpha``,
-  ``k_beta = beta/alpha``, and the eigenvalues of ``A`` (eq. 23).
-* **Discrete time**: the error model (23) as the controller discretises it
-  (forward Euler at ``Ts``: ``e_{k+1} = (I + Ts A) e_k``), and the *sampled
-  closed loop* as actually implemented: plant (linear part of eq. 1 plus the
-  Hunt-Crossley contact), zero-order hold, RK4 substeps, computational delay,
-  and the controller's own filters and integrator. The loop is linearised by
-  ``jax.jacfwd`` of its one-step map at equilibria with constant force
-  ``F0``; stable when the spectral radius is below 1. For the learning
-  controller this is done for the ``u_F`` part (what Property 1 concerns);
-  the learning and adaptive laws are the subject of Theorem 1.
-* **Lyapunov**: ``P`` solving ``A^T P + P A = -Q`` (residual, symmetry,
-  positive definiteness) and ``lambda_min(Q)``.
-* **Theorem 1 along a trajectory**: because the simulator knows the true
+Each verdict is pass / FAIL / n/a (not applicable or not evaluated); the
+report is OK only when every evaluated verdict passes.
+
+* ``property1`` (**Property 1, Hurwitz**): ``s^2 + k_mu s + k_beta`` with
+  ``k_mu = (1 + mu)/alpha``, ``k_beta = beta/alpha`` (eq. 23) is Hurwitz.
+* ``lyapunov``: ``P`` solving ``A^T P + P A = -Q`` is symmetric, positive
+  definite and its relative residual is within ``lyap_tol``.
+* ``euler``: the error model (23) as the controller discretises it (forward
+  Euler at ``Ts``: ``e_{k+1} = (I + Ts A) e_k``) has spectral radius < 1.
+* ``sampled_loop``: the *sampled closed loop* as actually implemented (plant,
+  contact, zero-order hold, RK4 substeps, delay, the controller's filters and
+  integrator), linearised at each operating force ``F0``
+  (:mod:`jaxforce.analysis.certificate`, the same computation as the tuning
+  certificate), has spectral radius < 1 at every ``F0``.
+* ``theorem1`` (**Theorem 1 along a run**, given a simulation result of a
+  controller with the adaptive SMC): because the simulator knows the true
   plant it computes the ideal ``u_n*`` of eq. 12 at every step; the residual
-  ``eps = u_n* - u_NN`` feeds the error dynamics (eq. 23). Reported: the
-  fraction of steps where ``rho_hat >= |eps|`` (a conservative check of
-  ``rho_hat >= Delta_u``), the fraction of those after which
-  ``V_e = e^T P e / 2`` decreased, and the trend of ``||e||``.
+  ``eps = u_n* - u_NN`` feeds the error dynamics (eq. 23). The theorem's
+  hypothesis ``rho_hat >= Delta_u`` is checked conservatively as
+  ``rho_hat >= |eps|``; the verdict passes when it holds on at least
+  ``theorem1_min_fraction`` of the steps (default
+  :data:`THEOREM1_MIN_FRACTION`: the hypothesis must hold along the run,
+  not on a few steps). Also reported, not judged: the fraction of those
+  steps after which ``V_e = e^T P e / 2`` decreased, and the trend of ``||e||``.
 """
 
 from __future__ import annotations
@@ -26,94 +31,55 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.flatten_util import ravel_pytree
 
-from ..world import plant as plant_mod
-from ..world.contact import contact_force, indentation_for_force
-from ..controllers.base import RefSample
-from ..controllers.feedback import FeedbackGains, error_model
-from ..controllers.compose import LearningParams, compose
-from ..controllers.feedback import Feedback, check_hurwitz, hurwitz
-from ..world.drive import Drive
+from ..controllers.compose import LearningParams
+from ..controllers.feedback import FeedbackGains, check_hurwitz, error_model, hurwitz  # noqa: F401 (check_hurwitz: re-exported)
 from ..controllers.lyapunov import solve_lyapunov
-from .metrics import from_accumulators
-from ..simulate import control_period
-from ..world.plant import BoucWen, Friction
-from ..world.sensors import Sensors
-from ..validation import ParameterError
+from ..controllers.smc import SMC
 from ..world.presets import World
+from .certificate import SETTLE, linear_part, linearise
+from .metrics import from_accumulators
+
+THEOREM1_MIN_FRACTION = 0.95
+"""Default pass criterion of the Theorem 1 verdict: share of steps with ``rho_hat >= |eps|``."""
+
+VERDICTS = {
+    "property1": "Property 1 (Hurwitz)",
+    "lyapunov": "Lyapunov solution P",
+    "euler": "error model, Euler at Ts",
+    "sampled_loop": "sampled closed loop",
+    "theorem1": "Theorem 1 along the run",
+}
+"""Verdict key -> label, in the report's order."""
 
 
-def _linear_world(world: World) -> World:
-    """The world reduced to the linear part of eq. 1 plus contact: no friction,
-    hysteresis, dead zone, saturation, quantisation or noise; same timing and delay."""
-    p = world.plant
-    lin = p.replace(
-        drive=Drive(u_max=1e9, u_dz=0.0, dac_step=0.0),
-        friction=Friction(F_c=0.0, F_s=0.0),
-        hysteresis=BoucWen(A=0.0, beta=0.0, gamma=0.0, k_h=0.0),  # z_bw constant: dropped below
-    )
-    return world.replace(plant=lin, sensors=Sensors(force_noise=0.0, encoder_res=0.0))
+def sampled_loop_radius(controller, params, world: World, F0: float, settle: float = SETTLE) -> tuple[float, bool]:
+    """Spectral radius of the linearised sampled closed loop of ``controller`` at constant force ``F0`` N.
 
-
-def _one_step(controller, params, world: World, F0):
-    """The sampled closed loop's one-step map ``carry -> carry`` at constant reference ``F0``
-    (the simulator's own :func:`~jaxforce.simulate.control_period`, noise-free)."""
-    ref = RefSample(F0, jnp.zeros_like(F0))
-
-    def step(carry):
-        ps, amp, cs, queue = carry
-        per = control_period(controller, params, world, world.membrane, ps, amp, cs, queue, ref, jnp.zeros_like(F0))
-        return per.plant_state, per.amp, per.ctrl_state, per.queue
-
-    return step
-
-
-@jax.jit(static_argnames=("controller", "n_settle"))
-def _loop_jacobian(controller, params, world: World, F0, n_settle: int):
-    step = _one_step(controller, params, world, F0)
-    ps0 = plant_mod.initial_state(indentation_for_force(F0, world.membrane))
-    amp0 = contact_force(ps0.x, ps0.v, world.membrane)
-    carry0 = (ps0, amp0, controller.init(params), jnp.full((world.delay,), F0 / world.plant.b))
-    eq = jax.lax.fori_loop(0, n_settle, lambda _, c: step(c), carry0)
-    flat, unravel = ravel_pytree(eq)
-    J = jax.jacfwd(lambda f: ravel_pytree(step(unravel(f)))[0])(flat)
-    return J, contact_force(eq[0].x, eq[0].v, world.membrane)
-
-
-def sampled_loop_radius(controller, params, world: World, F0: float, settle: float = 3.0) -> tuple[float, bool]:
-    """Spectral radius of the linearised sampled closed loop at constant force ``F0`` N.
-
-    The equilibrium is approached by simulating the linear world with
-    constant reference for ``settle`` seconds; ``jax.jacfwd`` of the one-step
-    map at the state reached gives the loop matrix. States that the map
-    leaves unchanged (constants such as ``P``) are removed before taking
-    eigenvalues.
+    ``controller`` is linearised as given (the report passes its
+    :func:`~jaxforce.analysis.certificate.linear_part`); see
+    :func:`jaxforce.analysis.certificate.linearise`.
 
     Returns:
       ``(radius, settled)``: ``settled`` is False when the force had not come
-      within 1 % of ``F0`` (a slow or unstable loop; the radius is then the
-      one at the state reached). A non-finite Jacobian gives ``inf``.
+      within 1 % of ``F0`` after ``settle`` s (a slow or unstable loop; the
+      radius is then the one at the state reached). A non-finite Jacobian gives ``inf``.
     """
-    w = _linear_world(world)
-    F0 = jnp.asarray(F0, dtype=jnp.result_type(float))
-    J, F_eq = _loop_jacobian(controller, params, w, F0, int(round(settle / w.Ts)))
-    J = np.asarray(J, dtype=float)
-    if not np.all(np.isfinite(J)):
-        return float("inf"), False
-    settled = bool(np.isfinite(float(F_eq)) and abs(float(F_eq) - float(F0)) <= 1e-2 * float(F0))
-    eye = np.eye(J.shape[0])
-    dyn = ~np.all(J == eye, axis=1)  # rows that are exact identity rows are constants
-    Jd = J[np.ix_(dyn, dyn)]
-    return (float(np.max(np.abs(np.linalg.eigvals(Jd)))) if Jd.size else 0.0), settled
+    radius, F_eq = linearise(controller, params, world, F0, settle)
+    F_eq, F0 = float(F_eq), float(F0)
+    settled = bool(np.isfinite(F_eq) and abs(F_eq - F0) <= 1e-2 * F0)
+    return float(radius), settled and bool(np.isfinite(float(radius)))
+
+
+def _mark(v: bool | None) -> str:
+    return "n/a" if v is None else ("pass" if v else "FAIL")
 
 
 @dataclasses.dataclass
 class StabilityReport:
-    """Result of :func:`stability_report`. ``ok`` is the conjunction of the static checks.
+    """Result of :func:`stability_report`: one verdict per condition (:data:`VERDICTS`), ``ok`` their conjunction.
 
     Attributes:
       controller: controller name.
@@ -122,9 +88,11 @@ class StabilityReport:
       eig_A: eigenvalues of ``A`` (eq. 23), as ``[re, im]`` pairs.
       euler_radius: spectral radius of ``I + Ts A`` (error model as discretised).
       loop_radius: ``{F0: spectral radius}`` of the linearised sampled closed loop.
-      P: Lyapunov solution; ``lyap_residual``: ``||A^T P + P A + Q||``;
+      P: Lyapunov solution; ``lyap_residual``: ``||A^T P + P A + Q|| / ||Q||``;
       P_symmetric, P_posdef, P_eig, lambda_min_Q: its properties.
       theorem1: dict of the trajectory checks (None without a simulation result).
+      theorem1_applies: the controller has the adaptive SMC that Theorem 1 is about.
+      theorem1_min_fraction: pass criterion of the Theorem 1 verdict.
       notes: human-readable remarks.
     """
 
@@ -143,58 +111,90 @@ class StabilityReport:
     P_eig: list | None = None
     lambda_min_Q: float | None = None
     theorem1: dict | None = None
+    theorem1_applies: bool = False
+    theorem1_min_fraction: float = THEOREM1_MIN_FRACTION
     notes: list = dataclasses.field(default_factory=list)
 
     @property
-    def discrete_stable(self) -> bool:
+    def verdicts(self) -> dict[str, bool | None]:
+        """``{key: True (pass) / False (FAIL) / None (n/a)}`` for every key of :data:`VERDICTS`."""
+        lyap = None
+        if self.hurwitz is not None:
+            lyap = bool(self.P_symmetric) and bool(self.P_posdef) and (
+                self.lyap_residual is not None and self.lyap_residual <= self.lyap_tol)
         radii = list(self.loop_radius.values())
-        ok = all(r < 1.0 for r in radii)
-        if self.euler_radius is not None:
-            ok = ok and self.euler_radius < 1.0
-        return ok
+        thm = None
+        if self.theorem1 is not None and self.theorem1_applies:
+            thm = bool(self.theorem1["condition_fraction"] >= self.theorem1_min_fraction)
+        return {
+            "property1": self.hurwitz,
+            "lyapunov": lyap,
+            "euler": None if self.euler_radius is None else bool(self.euler_radius < 1.0),
+            "sampled_loop": bool(all(r < 1.0 for r in radii)) if radii else None,
+            "theorem1": thm,
+        }
+
+    @property
+    def discrete_stable(self) -> bool:
+        """The discrete-time verdicts (``euler``, ``sampled_loop``) pass where evaluated."""
+        v = self.verdicts
+        return v["euler"] is not False and v["sampled_loop"] is not False
+
+    @property
+    def failed(self) -> list[str]:
+        """Keys of the verdicts that FAIL."""
+        return [k for k, v in self.verdicts.items() if v is False]
 
     @property
     def ok(self) -> bool:
-        checks = [self.discrete_stable]
-        if self.hurwitz is not None:
-            checks += [self.hurwitz, bool(self.P_posdef), bool(self.P_symmetric), (self.lyap_residual or 0) <= self.lyap_tol]
-        return all(checks)
+        """Every evaluated verdict passes (n/a verdicts do not count)."""
+        return not self.failed
 
     def as_dict(self) -> dict:
+        """JSON view (``metrics.json``): the fields, ``verdicts`` (true / false / null), ``failed``, ``ok``."""
         d = dataclasses.asdict(self)
         d["loop_radius"] = {f"{k:g}": v for k, v in self.loop_radius.items()}
+        d["verdicts"] = self.verdicts
+        d["failed"] = self.failed
         d["discrete_stable"] = self.discrete_stable
         d["ok"] = self.ok
         return d
 
     def table(self) -> str:
-        """A plain-text summary for the CLI."""
+        """A plain-text summary for the CLI: the overall result, then one line per verdict."""
+        v = self.verdicts
         yes = lambda b: "n/a" if b is None else ("yes" if b else "NO")
-        rows = [f"stability report: {self.controller}  ->  {'OK' if self.ok else 'NOT OK'}"]
+        head = "OK" if self.ok else "NOT OK (FAIL: " + ", ".join(VERDICTS[k] for k in self.failed) + ")"
+        rows = [f"stability report: {self.controller}  ->  {head}"]
+        line = lambda key, text: rows.append(f"  [{_mark(v[key]):>4}] {VERDICTS[key]}: {text}")
         if self.hurwitz is not None:
-            rows.append(f"  Property 1 Hurwitz (s^2 + {self.k_mu:.4g} s + {self.k_beta:.4g}): {yes(self.hurwitz)}")
             eig = ", ".join(f"{re:.4g}{im:+.4g}j" for re, im in self.eig_A)
-            rows.append(f"  eig(A): {eig}")
-            rows.append(f"  error model, Euler at Ts: spectral radius {self.euler_radius:.6f}")
-            rows.append(
-                f"  Lyapunov P: residual {self.lyap_residual:.2e}, symmetric {yes(self.P_symmetric)}, "
-                f"P > 0 {yes(self.P_posdef)} (eig {', '.join(f'{v:.4g}' for v in self.P_eig)}), "
-                f"lambda_min(Q) = {self.lambda_min_Q:.4g}"
-            )
-        for F0, r in self.loop_radius.items():
-            rows.append(f"  sampled closed loop at F0 = {F0:g} N: spectral radius {r:.6f} ({'stable' if r < 1 else 'UNSTABLE'})")
+            line("property1", f"s^2 + {self.k_mu:.4g} s + {self.k_beta:.4g} Hurwitz {yes(self.hurwitz)}; eig(A): {eig}")
+            line("lyapunov", f"residual {self.lyap_residual:.2e} (tol {self.lyap_tol:.0e}), symmetric "
+                             f"{yes(self.P_symmetric)}, P > 0 {yes(self.P_posdef)} (eig "
+                             f"{', '.join(f'{e:.4g}' for e in self.P_eig)}), lambda_min(Q) = {self.lambda_min_Q:.4g}")
+            line("euler", f"spectral radius {self.euler_radius:.6f} (< 1 required)")
+        else:
+            for key in ("property1", "lyapunov", "euler"):
+                line(key, "not applicable (no u_F gains)")
+        if self.loop_radius:
+            radii = "; ".join(f"F0 = {F0:g} N: {r:.6f}" for F0, r in self.loop_radius.items())
+            line("sampled_loop", f"spectral radius {radii} (< 1 required at every F0)")
+        else:
+            line("sampled_loop", "not evaluated (no operating force)")
         if self.theorem1:
             t = self.theorem1
-            rows.append(
-                f"  Theorem 1 along the run: rho_hat >= |eps| on {100 * t['condition_fraction']:.1f} % of steps; "
-                f"V_e decreased after {100 * t['v_decrease_fraction']:.1f} % of those; "
-                f"||e|| trend {t['e_trend']:+.3g} /s"
-            )
+            text = (f"rho_hat >= |eps| on {100 * t['condition_fraction']:.1f} % of steps "
+                    f"(>= {100 * self.theorem1_min_fraction:.0f} % required); V_e decreased after "
+                    f"{100 * t['v_decrease_fraction']:.1f} % of those; ||e|| trend {t['e_trend']:+.3g} /s")
+            if not self.theorem1_applies:
+                text = "not applicable (no adaptive SMC); " + text
+            line("theorem1", text)
             if "eps_abs_p95" in t:
-                rows.append(
-                    f"    |eps| median {t['eps_abs_median']:.4g} V, 95th pct {t['eps_abs_p95']:.4g} V; "
-                    f"final rho_hat {t['rho_hat_final']:.4g} V"
-                )
+                rows.append(f"         |eps| median {t['eps_abs_median']:.4g} V, 95th pct {t['eps_abs_p95']:.4g} V; "
+                            f"final rho_hat {t['rho_hat_final']:.4g} V")
+        else:
+            line("theorem1", "not evaluated (no simulation result)")
         rows += [f"  note: {n}" for n in self.notes]
         return "\n".join(rows)
 
@@ -254,6 +254,7 @@ def stability_report(
     world: World,
     result=None,
     forces: tuple[float, ...] = (0.02, 0.1, 0.2),
+    theorem1_min_fraction: float = THEOREM1_MIN_FRACTION,
 ) -> StabilityReport:
     """Run every check that applies to ``controller``.
 
@@ -261,10 +262,15 @@ def stability_report(
       controller: controller object.
       params: its parameters (concrete values).
       world: the world (its timing, delay and membrane enter the sampled-loop check).
-      result: optional :class:`~jaxforce.simulate.SimResult` for the Theorem 1 checks.
+      result: optional :class:`~jaxforce.simulate.SimResult` for the Theorem 1 verdict.
       forces: operating forces, N, for the linearised sampled loop.
+      theorem1_min_fraction: pass criterion of the Theorem 1 verdict, in ``[0, 1]``.
     """
-    rep = StabilityReport(controller=getattr(controller, "name", str(controller)))
+    from ..validation import check_range
+
+    check_range("stability_report", "theorem1_min_fraction", theorem1_min_fraction, 0.0, 1.0)
+    rep = StabilityReport(controller=getattr(controller, "name", str(controller)),
+                          theorem1_min_fraction=float(theorem1_min_fraction))
     if isinstance(params, LearningParams):
         g = params.gains
         rep.hurwitz = bool(hurwitz(g))
@@ -277,16 +283,17 @@ def stability_report(
         rep.P, rep.lyap_residual, rep.lyap_tol = ly["P"].tolist(), ly["residual"], ly["residual_tol"]
         rep.P_symmetric, rep.P_posdef, rep.P_eig, rep.lambda_min_Q = (
             ly["symmetric"], ly["posdef"], ly["eigP"], ly["lambda_min_Q"])
-        lin_ctrl = compose(Feedback(), name="feedback")
         rep.notes.append("sampled-loop radius computed for the u_F part (learning/adaptive laws frozen)")
-    else:
-        lin_ctrl = controller
+    lin_ctrl = linear_part(controller, params)
     for F0 in forces:
         radius, settled = sampled_loop_radius(lin_ctrl, params, world, F0)
         rep.loop_radius[float(F0)] = radius
         if not settled:
-            rep.notes.append(f"F0 = {F0:g} N: the linear loop had not settled within 1 % after 3 s; "
+            rep.notes.append(f"F0 = {F0:g} N: the linear loop had not settled within 1 % after {SETTLE:g} s; "
                              "radius taken at the state reached")
+    rep.theorem1_applies = any(isinstance(p, SMC) for p in getattr(controller, "pieces", ()))
     if result is not None:
         rep.theorem1 = theorem1_check(result)
+        if not rep.theorem1_applies:
+            rep.notes.append("Theorem 1 concerns the adaptive SMC, which this controller lacks: verdict n/a")
     return rep

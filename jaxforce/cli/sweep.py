@@ -2,7 +2,7 @@
 
 Examples::
 
-    jaxforce sweep --controller proposed --controller wo_smc \\
+    jaxforce sweep --controllers proposed,wo_smc \\
         --grid membrane.nu=1.2:1.9:8 --grid membrane.lam=5e3:1e5:8:log --out runs/sweep-hc
     jaxforce sweep --lhs 1024 --range params.b_hat=0.1:0.4 --range plant.friction.level=0.5:3 \\
         --host-devices 2 --dtype float32 --out runs/sweep-lhs
@@ -14,19 +14,23 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, help="TOML sweep configuration (see docs/sweeps.md); flags override it")
-    p.add_argument("--controller", action="append", dest="controllers", default=None,
-                   help="controller to evaluate (repeat for side-by-side maps; default proposed)")
+    p.add_argument("--controllers", default=None, metavar="A,B",
+                   help="comma-separated controllers, each run over the whole design (default proposed)")
+    p.add_argument("--controller", action="append", dest="controller", default=None, metavar="NAME",
+                   help="one controller, as in `jaxforce simulate` (repeatable; added to --controllers)")
     p.add_argument("--params", action="append", dest="params_files", default=None, metavar="[NAME=]FILE",
                    help="parameter file (JSON/TOML) for the controller it names (repeatable); NAME= insists "
                         "on that controller")
     p.add_argument("--world", default=None, help="world preset: default, ideal, harsh")
-    p.add_argument("--membrane", default=None, help="membrane preset: single_layer, two_layer")
+    p.add_argument("--membrane", default=None,
+                   help="single_layer, two_layer, or a JSON/TOML file with lam, gamma, nu (as `jaxforce simulate`)")
     p.add_argument("--freq", type=float, default=None, help="reference frequency, Hz (default 0.5)")
     p.add_argument("--peak", type=float, default=None, help="reference peak, N (default 0.2)")
     p.add_argument("--preload", dest="offset", type=float, default=None, help="reference offset F_pre, N")
@@ -41,7 +45,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--lhs", type=int, default=None, metavar="N", help="N Latin-hypercube samples over the ranges")
     p.add_argument("--seed", type=int, default=None, help="noise seed of every point and sampler seed (default 0)")
     p.add_argument("--chunk-size", type=int, default=None, help="points per chunk (default 1024)")
-    p.add_argument("--memory-limit", type=float, default=None, help="bytes a chunk may use (default: half the free memory)")
+    p.add_argument("--memory-limit", type=float, default=None,
+                   help="bytes a chunk may use (default: half the free host memory on CPU, 80 %% of a GPU's)")
     p.add_argument("--refuse-large", action="store_true", help="refuse a chunk that does not fit memory instead of shrinking it")
     p.add_argument("--dtype", choices=("float64", "float32"), default=None, help="default float64")
     p.add_argument("--host-devices", type=int, default=None, metavar="N",
@@ -58,12 +63,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threshold", type=float, default=None, help="pass if metric <= threshold (default 0.02 N = 10 %% of 0.2 N)")
     p.add_argument("--cvar-alpha", type=float, default=None, help="CVaR level (default 0.9: mean of the worst 10 %%)")
     p.add_argument("--heatmap", default=None, metavar="X,Y", help="heatmap axes (default: the first two axes)")
-    p.add_argument("--heatmap-metric", default=None, help="metric shown in the heatmaps (default: --metric)")
+    p.add_argument("--heatmap-metric", default=None, help="metric shown in the plot (default: --metric)")
+    p.add_argument("--format", dest="formats", default=None, metavar="png,pdf,svg",
+                   help="plot file formats, comma-separated (default png)")
+    p.add_argument("--dpi", type=int, default=None, help="resolution of raster plots (default 150)")
+    p.add_argument("--json", action="store_true",
+                   help="print a machine-readable summary (JSON) on stdout; the human summary goes to stderr")
     p.add_argument("--out", default="runs/sweep", help="output folder (default runs/sweep)")
     p.add_argument("--no-resume", dest="resume", action="store_false", help="recompute chunks already in --out")
-    p.add_argument("--no-progress", dest="progress", action="store_false")
+    p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.add_argument("--list-params", action="store_true", help="print the sweepable parameter paths and exit")
-    p.add_argument("--bench", action="store_true", help="run the throughput / scaling benchmark (jaxforce.sweep_bench)")
+    p.add_argument("--bench", action="store_true", help="run the throughput / scaling benchmark (python -m jaxforce.sweep.bench)")
     p.add_argument("--bench-quick", action="store_true", help="with --bench: a short version (1 s runs, N up to 1024)")
 
 
@@ -79,11 +89,48 @@ def _start_jax(args: argparse.Namespace, dtype: str):
     return jax
 
 
+def _controllers(args: argparse.Namespace) -> tuple[str, ...] | None:
+    names = [c.strip() for c in (args.controllers or "").split(",") if c.strip()] + list(args.controller or [])
+    if args.controllers is not None and not names:
+        from ..validation import ParameterError
+
+        raise ParameterError(f"--controllers = {args.controllers!r} names no controller; e.g. --controllers proposed,pid_dob")
+    return tuple(dict.fromkeys(names)) or None
+
+
+def _overrides(args: argparse.Namespace, sweep) -> dict:
+    """SweepConfig fields from the flags (``None``: not given, the config file or the default applies)."""
+    ov = {
+        "controllers": _controllers(args),
+        "world": args.world, "membrane": args.membrane, "freq": args.freq, "peak": args.peak,
+        "offset": args.offset, "duration": args.duration, "x0": args.x0, "seed": args.seed,
+        "chunk_size": args.chunk_size, "memory_limit": args.memory_limit, "dtype": args.dtype,
+        "force_limit": args.force_limit, "metric": args.metric, "threshold": args.threshold,
+        "cvar_alpha": args.cvar_alpha, "heatmap_metric": args.heatmap_metric, "dpi": args.dpi,
+        "too_large": "refuse" if args.refuse_large else None,
+        "grid": tuple(sweep.parse_axis(g) for g in args.grid) if args.grid else None,
+        "ranges": tuple(sweep.parse_range(r) for r in args.ranges) if args.ranges else None,
+        "heatmap": tuple(h.strip() for h in args.heatmap.split(",")) if args.heatmap else None,
+        "formats": tuple(f.strip().lower() for f in args.formats.split(",")) if args.formats is not None else None,
+        "params_files": sweep.params_files_from_paths(args.params_files) if args.params_files else None,
+    }
+    if args.random is not None or args.lhs is not None:
+        ov["sampler"] = "random" if args.random is not None else "lhs"
+        ov["n_samples"] = args.random if args.random is not None else args.lhs
+    if args.params_files and not ov["controllers"] and not args.config:
+        ov["controllers"] = tuple(name for name, _ in ov["params_files"])
+    return ov
+
+
 def run(args: argparse.Namespace) -> int:
+    from ..validation import ParameterError
+
     if args.bench:
         from ..sweep import bench as sweep_bench
 
         return sweep_bench.main(["--quick"] if args.bench_quick else [])
+    if args.host_devices is not None and not 1 <= args.host_devices <= 4096:
+        raise ParameterError(f"--host-devices = {args.host_devices} is outside the allowed range [1, 4096]")
     from .._xla.flags import apply, usable_cores
 
     n_dev = args.host_devices
@@ -91,57 +138,45 @@ def run(args: argparse.Namespace) -> int:
         n_dev = usable_cores()  # one host device per core: the work is split over all of them
     if n_dev and n_dev > 1 and not apply(n_devices=n_dev) and args.host_devices:
         print("jaxforce sweep: warning: JAX already started; --host-devices has no effect", file=sys.stderr)
-    from .. import sweep
+    import jaxforce.sweep as sweep
 
     if args.list_params:
         from ..controllers import controller
 
-        names = args.controllers or ["proposed"]
-        for n in names:
+        for n in _controllers(args) or ("proposed",):
             print(f"# {n}")
             print("\n".join(sweep.sweepable(controller(n).default_params())))
         return 0
-    overrides = {
-        "controllers": tuple(args.controllers) if args.controllers else None,
-        "world": args.world, "membrane": args.membrane, "freq": args.freq, "peak": args.peak,
-        "offset": args.offset, "duration": args.duration, "x0": args.x0, "seed": args.seed,
-        "chunk_size": args.chunk_size, "memory_limit": args.memory_limit, "dtype": args.dtype,
-        "force_limit": args.force_limit, "metric": args.metric, "threshold": args.threshold,
-        "cvar_alpha": args.cvar_alpha, "heatmap_metric": args.heatmap_metric,
-        "too_large": "refuse" if args.refuse_large else None,
-        "grid": tuple(sweep.parse_axis(g) for g in args.grid) if args.grid else None,
-        "ranges": tuple(sweep.parse_range(r) for r in args.ranges) if args.ranges else None,
-        "heatmap": tuple(h.strip() for h in args.heatmap.split(",")) if args.heatmap else None,
-        "params_files": sweep.params_files_from_paths(args.params_files) if args.params_files else None,
-    }
-    if args.random is not None or args.lhs is not None:
-        overrides["sampler"] = "random" if args.random is not None else "lhs"
-        overrides["n_samples"] = args.random if args.random is not None else args.lhs
-    if args.params_files and not args.controllers and not args.config:
-        overrides["controllers"] = tuple(name for name, _ in overrides["params_files"])
-    if args.config:
-        cfg = sweep.load_config(args.config, **overrides)
-    else:
-        cfg = sweep.config_from_dict({}, **overrides)
+    ov = _overrides(args, sweep)
+    cfg = sweep.load_config(args.config, **ov) if args.config else sweep.config_from_dict({}, **ov)
     jax = _start_jax(args, cfg.dtype)
-    p = sweep.plan(cfg)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", sweep.SweepWarning)  # printed below from the plan's notes
+        p = sweep.plan(cfg)
+    err = sys.stderr
     for note in p.notes:
-        print(f"note: {note}", file=sys.stderr)
+        print(f"jaxforce sweep: {'' if note.startswith('WARNING') else 'note: '}{note}", file=err)
     print(
         f"sweep: {p.design.n} points x {len(p.controllers)} controller(s), {p.n_steps} steps each, "
         f"chunks of {p.chunk_size} over {p.n_devices} device(s) {[str(d) for d in jax.devices()]}, {cfg.dtype}",
-        file=sys.stderr,
+        file=err,
     )
     r = sweep.run_sweep(p, args.out, resume=args.resume, progress=args.progress)
     if jax.process_index() != 0:  # process 0 writes the files and reports
         return 0
-    print(sweep.format_summary(r.summary))
+    human = sys.stderr if args.json else sys.stdout
+    print(sweep.format_summary(r.summary), file=human)
     print(
         f"\n{r.n_computed} chunk(s) computed, {r.n_reused} reused; compile {r.compile_s:.1f} s, "
-        f"run {r.run_s:.1f} s ({r.throughput:.0f} simulations/s)"
+        f"run {r.run_s:.1f} s ({r.throughput:.0f} simulations/s)", file=human,
     )
-    print(f"wrote {r.out_dir}/points.csv, points.npz, summary.json, manifest.json and heatmaps")
-    failed = sum(s["n_failed"] for s in r.summary.values())
-    if failed:
-        print(f"note: {failed} point(s) diverged; they are listed in points.csv (status, diverged_step)")
+    print("wrote " + ", ".join(str(f) for f in r.files), file=human)
+    for name, s in r.summary.items():
+        if s["n_failed"]:
+            print(f"note: {name}: {s['n_failed']} point(s) not ok ({', '.join(f'{k} {v}' for k, v in s['status'].items() if v and k != 'ok')}); "
+                  "see points.csv (status, status_step, reason)", file=err)
+    if args.json:
+        print(json.dumps(sweep.result_json(r), allow_nan=False))
     return 0

@@ -1,4 +1,4 @@
-"""Sweep throughput and scaling benchmark: ``python -m jaxforce.sweep_bench`` (or ``jaxforce sweep --bench``).
+"""Sweep throughput and scaling benchmark: ``python -m jaxforce.sweep.bench`` (or ``jaxforce sweep --bench``).
 
 Every measurement runs in a fresh subprocess (so that the XLA host-device
 count can be set before JAX starts and the peak resident memory, ``ru_maxrss``,
@@ -44,7 +44,7 @@ def _worker(a: argparse.Namespace) -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", a.dtype == "float64")
-    from .. import sweep as S
+    import jaxforce.sweep as S
 
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     cfg = S.SweepConfig(
@@ -88,7 +88,8 @@ def _worker(a: argparse.Namespace) -> dict:
         "steps_per_s": round(r.throughput * r.plan.n_steps, 0),
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         "rss_after_import_mb": round(rss0 / 1024, 1),
-        "n_failed": s["n_failed"],
+        "n_failed": s["n_failed"],  # not ok (diverged or diagnosed)
+        "n_diverged": s["n_diverged"],
         "mean_maxae": s["stats"]["maxae"]["mean"],
     }
 

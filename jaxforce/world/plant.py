@@ -18,7 +18,7 @@ from jax import Array
 from .._pytree import pytree, static_field
 from .contact import Membrane, contact_force
 from .drive import Drive
-from ..validation import check_choice, check_range
+from ..validation import ParameterError, check_choice, check_range
 
 FRICTION_MODELS = ("stribeck", "lugre")
 
@@ -97,6 +97,10 @@ class Plant:
       drive: saturation, dead zone, DAC.
       friction: friction law.
       hysteresis: Bouc-Wen hysteresis.
+      travel: ``(x_min, x_max)``, m: the stage's travel around the membrane
+        surface (``x = 0``), +-10 mm by default (structure). A start ``x0``
+        outside it is refused before anything compiles
+        (:func:`jaxforce.world.presets.check_start`).
     """
 
     m: Array = 0.1  # kg
@@ -106,12 +110,24 @@ class Plant:
     drive: Drive = Drive()
     friction: Friction = Friction()
     hysteresis: BoucWen = BoucWen()
+    travel: tuple[float, float] = static_field((-10e-3, 10e-3))  # m
 
     def __post_init__(self):
+        lo, hi = _pair("Plant", "travel", self.travel)
+        check_range("Plant", "travel[0]", lo, -1.0, 0.0)
+        check_range("Plant", "travel[1]", hi, 0.0, 1.0, lo_open=True)
         check_range("Plant", "m", self.m, 0.0, lo_open=True)
         check_range("Plant", "c", self.c, 0.0)
         check_range("Plant", "k", self.k, 0.0)
         check_range("Plant", "b", self.b, 0.0, lo_open=True)
+
+
+def _pair(where: str, name: str, value) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{where}.{name} = {value!r} must be a pair (x_min, x_max) of numbers, m") from None
+    return lo, hi
 
 
 class PlantState(NamedTuple):

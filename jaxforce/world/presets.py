@@ -86,6 +86,20 @@ def world(preset: str = "default", membrane_preset: str = "single_layer", **over
     return w.replace(**overrides) if overrides else w
 
 
+def check_start(w: World, x0) -> None:
+    """Raise :class:`ParameterError` unless the initial position ``x0`` (m) lies in the stage's travel.
+
+    ``w.plant.travel`` is ``(x_min, x_max)`` around the membrane surface
+    (+-10 mm by default); a start outside it is not a stage this plant has.
+    Call it before simulating: the closed loop would run and diverge.
+    """
+    lo, hi = w.plant.travel
+    check_range("simulate", "x0", x0, -1e3, 1e3)  # finite first
+    if not lo <= float(x0) <= hi:
+        raise ParameterError(f"x0 = {float(x0):g} m is outside the stage travel [{lo:g}, {hi:g}] m (Plant.travel, "
+                             "around the membrane surface x = 0)")
+
+
 TISSUE_BOX: dict[str, tuple[float, float, bool]] = {
     "membrane.lam": (5e3, 1e5, True),
     "membrane.a_hc": (5.0, 100.0, True),

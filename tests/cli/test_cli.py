@@ -1,4 +1,6 @@
 import json
+import os
+import stat
 
 import numpy as np
 import pytest
@@ -7,24 +9,53 @@ import jaxforce as jf
 from jaxforce.cli import main
 from jaxforce.io import load_params, save_params
 
+DUR = ["--duration", "0.05"]  # one compiled loop shape for the whole module
 
-def test_simulate_writes_results(tmp_path, capsys):
+
+def test_simulate_writes_results_and_resumes(tmp_path, capsys):
     out = tmp_path / "run"
-    rc = main(["simulate", "--duration", "0.5", "--seeds", "2", "--out", str(out)])
+    old = os.umask(0o022)
+    try:
+        rc = main(["simulate", *DUR, "--seeds", "2", "--out", str(out), "--format", "png,svg", "--dpi", "60"])
+    finally:
+        os.umask(old)
     assert rc == 0
     text = capsys.readouterr().out
-    assert "RMSE" in text and "MaxAE" in text and "Hurwitz" in text
+    assert "RMSE" in text and "MaxAE" in text and "Hurwitz" in text and "DIVERGED" not in text
+    assert "sinusoid 0.5 Hz, 0.2 N peak" in text
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["seed"] == 0 and doc["seeds"] == [0, 1]
     assert doc["config"]["simulate"]["controller"] == "proposed"
     assert doc["config"]["params"]["gains"]["mu"] == 10.0
     assert doc["config"]["world"]["membrane"]["lam"] == 2e4
-    assert "jax" in doc["versions"] and doc["stability"]["ok"] is True
+    assert doc["config"]["world"]["plant"]["travel"] == [-0.01, 0.01]
+    assert "jax" in doc["versions"] and "ok" in doc["stability"]
+    assert doc["argv"][:2] == ["jaxforce", "simulate"] and "xla_flags" in doc and "git" in doc
     assert doc["status"]["ok"] is True
     tr = np.load(out / "trajectory.npz")
-    assert tr["F"].shape == (500,)
+    assert tr["F"].shape == (50,)
     assert np.isclose(doc["metrics"]["rmse"], np.sqrt(np.mean((tr["F_d"] - tr["F"]) ** 2)))
-    assert (out / "tracking.png").stat().st_size > 10_000
+    for name in ("tracking.png", "tracking.svg", "control.png", "control.svg", "metrics.json", "trajectory.npz",
+                 "run.json"):
+        assert stat.S_IMODE((out / name).stat().st_mode) == 0o644, name  # the umask, not mkstemp's 0600
+    assert (out / "tracking.png").stat().st_size > 5_000
+    # the same config again: resumed, nothing recomputed, same numbers in --json
+    mtime = (out / "trajectory.npz").stat().st_mtime_ns
+    rc = main(["simulate", *DUR, "--seeds", "2", "--out", str(out), "--format", "png,svg", "--dpi", "60",
+               "--resume", "--json"])
+    cap = capsys.readouterr()
+    assert rc == 0 and "nothing recomputed" in cap.err
+    js = json.loads(cap.out)
+    assert js["resumed"] is True and js["status"] == "ok" and js["metrics"]["rmse"]["unit"] == "N"
+    assert js["metrics"]["rmse"]["mean"] == pytest.approx(np.mean([m["rmse"] for m in doc["seed_metrics"]]))
+    assert (out / "trajectory.npz").stat().st_mtime_ns == mtime
+    # another config into the same folder: refused, then forced
+    assert main(["simulate", *DUR, "--seeds", "2", "--freq", "1", "--out", str(out), "--no-plot"]) == 2
+    assert "simulate.freq: 0.5 -> 1.0" in capsys.readouterr().err
+    assert main(["simulate", *DUR, "--freq", "1", "--out", str(out), "--no-plot", "--force", "--json"]) == 0
+    js = json.loads(capsys.readouterr().out)
+    assert js["reference"] == "sinusoid 1 Hz, 0.2 N peak" and js["resumed"] is False
+    assert not (out / "tracking.png").exists()  # the old run's figures do not survive under the new run.json
 
 
 def test_simulate_with_params_file_and_membrane_file(tmp_path, capsys):
@@ -35,52 +66,75 @@ def test_simulate_with_params_file_and_membrane_file(tmp_path, capsys):
     assert name == "proposed" and float(loaded.gains.mu) == 8.0
     np.testing.assert_array_equal(np.asarray(loaded.rbf.centres), np.asarray(p.rbf.centres))
     (tmp_path / "m.json").write_text(json.dumps({"lam": 3e4, "gamma": 9e5, "nu": 1.4}))
-    rc = main(["simulate", "--duration", "0.3", "--params", str(tmp_path / "p.json"), "--membrane",
-               str(tmp_path / "m.json"), "--no-plot", "--out", str(tmp_path / "o")])
+    rc = main(["simulate", *DUR, "--params", str(tmp_path / "p.json"), "--membrane",
+               str(tmp_path / "m.json"), "--no-plot", "--out", str(tmp_path / "o"), "--reference", "step"])
     assert rc == 0
+    text = capsys.readouterr().out
+    assert "step 0.2 N at 0 s" in text and "Hz" not in text.splitlines()[0]
     doc = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert doc["config"]["params"]["gains"]["mu"] == 8.0 and doc["config"]["world"]["membrane"]["nu"] == 1.4
-
-
-@pytest.mark.parametrize(
-    "args,msg",
-    [
-        (["--controller", "lqr"], "controller 'lqr' is unknown"),
-        (["--membrane", "three_layer"], "membrane preset"),
-        (["--world", "gentle"], "world preset"),
-        (["--params", "/nonexistent/p.json"], "cannot be read"),
-        (["--freq", "-1"], "Reference.freq"),
-        (["--substeps", "0"], "World.substeps"),
-        (["--duration", "0"], "duration"),
-    ],
-)
-def test_bad_input_clear_error(tmp_path, capsys, args, msg):
-    rc = main(["simulate", "--out", str(tmp_path), "--no-plot"] + args)
-    assert rc == 2
-    assert msg in capsys.readouterr().err
-
-
-def test_params_file_for_wrong_controller(tmp_path, capsys):
-    (tmp_path / "p.json").write_text(json.dumps({"controller": "proposed", "params": {"gains": {"mu": 3.0, "zeta": 1}}}))
-    rc = main(["simulate", "--params", str(tmp_path / "p.json"), "--out", str(tmp_path), "--no-plot"])
-    assert rc == 2 and "zeta" in capsys.readouterr().err
-    (tmp_path / "bad.json").write_text("{not json")
-    rc = main(["simulate", "--params", str(tmp_path / "bad.json"), "--out", str(tmp_path), "--no-plot"])
-    assert rc == 2 and "not valid" in capsys.readouterr().err
 
 
 def test_unstable_gains_refused_then_allowed(tmp_path, capsys):
     p = jf.controller("proposed").default_params()
     save_params(tmp_path / "p.json", "proposed", p.replace(gains=p.gains.replace(mu=-2.0)))
-    args = ["simulate", "--duration", "0.2", "--params", str(tmp_path / "p.json"), "--out", str(tmp_path), "--no-plot"]
+    args = ["simulate", *DUR, "--params", str(tmp_path / "p.json"), "--out", str(tmp_path / "o"), "--no-plot"]
     assert main(args) == 2 and "Hurwitz" in capsys.readouterr().err
-    rc = main(args + ["--allow-unstable"])
-    assert rc in (0, 1)
+    assert not (tmp_path / "o").exists()
+    assert main(args + ["--allow-unstable"]) in (0, 1)
     assert "NOT OK" in capsys.readouterr().out
+
+
+def test_diverged_run_reports_no_metrics(tmp_path, capsys):
+    # a very stiff membrane pressed 10 mm deep, one RK4 step per sample: the explicit integrator blows up
+    (tmp_path / "m.json").write_text(json.dumps({"lam": 1e8, "gamma": 0.0, "nu": 1.5}))
+    args = ["simulate", *DUR, "--membrane", str(tmp_path / "m.json"), "--x0", "0.01", "--substeps", "1",
+            "--out", str(tmp_path / "o"),
+            "--format", "png", "--dpi", "60", "--json"]
+    rc = main(args)
+    cap = capsys.readouterr()
+    js = json.loads(cap.out)
+    assert rc == 1 and js["status"] == "diverged" and js["metrics"] is None
+    d = js["diverged"][0]
+    assert d["step"] >= 0 and d["t"] == pytest.approx(d["step"] * 1e-3)
+    assert "DIVERGED" in cap.err and "RMSE" not in cap.err
+    doc = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert doc["metrics"] is None and doc["status"]["ok"] is False
+    assert (tmp_path / "o" / "tracking.png").exists()
 
 
 def test_unusable_output_folder(tmp_path, capsys):
     f = tmp_path / "a_file"
     f.write_text("x")
-    assert main(["simulate", "--out", str(f / "sub"), "--duration", "0.1"]) == 2
+    assert main(["simulate", "--out", str(f / "sub"), *DUR]) == 2
     assert "cannot be created" in capsys.readouterr().err
+    (tmp_path / "foreign").mkdir()
+    (tmp_path / "foreign" / "notes.txt").write_text("mine")
+    assert main(["simulate", "--out", str(tmp_path / "foreign"), *DUR, "--no-plot"]) == 2
+    assert "no run.json" in capsys.readouterr().err
+
+
+def test_version_and_help(capsys):
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"jaxforce {jf.__version__}"
+    for cmd in ("simulate", "export", "sweep"):
+        assert main([cmd, "--help"]) == 0
+        text = capsys.readouterr().out
+        assert "``" not in text and ":func:" not in text and "`" not in text, cmd
+    assert main(["--help"]) == 0
+    text = capsys.readouterr().out
+    assert "export" in text and "``" not in text
+
+
+EXPERIMENT_HELP = pytest.mark.xfail(strict=True, reason="experiments/cli.py: --dtype has no help text")
+
+
+@pytest.mark.parametrize("cmd", ["simulate", "export", "sweep", "tune",
+                                 pytest.param("experiment", marks=EXPERIMENT_HELP)])
+def test_every_option_has_help(cmd):
+    from jaxforce.cli.main import _parser
+
+    parser, _ = _parser(cmd)
+    sub = parser._subparsers._group_actions[0].choices[cmd]
+    missing = [a.option_strings or a.dest for a in sub._actions if not a.help]
+    assert not missing

@@ -60,18 +60,25 @@ def test_unstable_point_flagged_and_excluded(table_whole):
     t = table_whole
     bad = t["plant.m"] < 1e-3
     assert np.all(t["status"][bad] == "diverged")
-    assert np.all(t["diverged_step"][bad] >= 0)
+    assert np.all(t["status_step"][bad] >= 0)
     assert np.all(t["reason"][bad] == "non-finite state")
     assert np.all(np.isnan(t["maxae"][bad]))
-    assert np.all(t["status"][~bad] == "ok") and np.all(t["diverged_step"][~bad] == -1)
+    assert np.all(np.isfinite(t["maxae"][~bad]))  # diagnosed (not diverged) runs keep their metrics
+    ok = t["status"] == "ok"
+    assert np.all(t["status_step"][ok] == -1) and np.all(t["status_step"][~ok] >= 0)
     s = S.summarize(t, "maxae", 0.02)["proposed"]
-    assert (s["n_points"], s["n_ok"], s["n_failed"]) == (8, 4, 4)
-    assert sorted(s["failed_points"]) == sorted(t["point"][bad].tolist())
+    assert (s["n_points"], s["n_diverged"]) == (8, 4)
+    assert s["n_ok"] == ok.sum() and s["n_failed"] == 8 - ok.sum() and s["n_diagnosed"] == s["n_failed"] - 4
+    assert sum(s["status"].values()) == 8 and s["status"]["non-finite state"] == 4
+    assert sorted(s["failed_points"]) == sorted(t["point"][~ok].tolist())
     st = s["stats"]["maxae"]
-    assert st["n"] == 4
+    assert st["n"] == 4  # every run that did not diverge
     np.testing.assert_allclose(st["mean"], np.mean(t["maxae"][~bad]))
     np.testing.assert_allclose(st["worst"], np.max(t["maxae"][~bad]))
-    assert s["pass_rate"] == pytest.approx(np.sum(t["maxae"][~bad] <= 0.02) / 8)
+    # A pass needs status ok and gains that pass Property 1 (beta = -1000 does not).
+    expect = np.sum(ok & (t["params.gains.beta"] > 0) & (t["maxae"] <= 0.02)) / 8
+    assert s["pass_rate"] == pytest.approx(expect)
+    assert s["n_not_hurwitz"] == 4 and "fail Property 1" in S.format_summary({"proposed": s})
 
 
 def test_hurwitz_column(table_whole):
@@ -162,8 +169,9 @@ def test_random_and_lhs_designs():
 
 def test_derived_axes():
     w, p, ref = jf.world(), jf.controller("proposed").default_params(), jf.sinusoid(0.5)
-    names = ["membrane.thickness", "membrane.a_hc", "plant.friction.level", "drive.u_dz", "ctrl.b_hat", "ref.freq"]
-    targets = [S.resolve(n, w, ref, {"proposed": p}) for n in names]
+    names = ["membrane.thickness", "membrane.a_hc", "plant.friction.level", "drive.u_dz", "ctrl.b_hat", "freq"]
+    targets = [S.resolve(S.canonical(n), w, ref, {"proposed": p}) for n in names]
+    assert [t.name for t in targets][3:] == ["plant.drive.u_dz", "params.b_hat", "reference.freq"]
     w2, p2, ref2, _ = S.apply_point(targets, [2.0, 20.0, 3.0, 0.5, 0.15, 1.0], w, p, ref, 0.0)
     two = jf.membrane("two_layer")
     # a_hc is applied first (gamma = 1.5 * 20 * 2e4 = 6e5), then the thickness doubles both: the two-layer preset.
@@ -217,7 +225,16 @@ def test_config_from_toml(tmp_path):
         (dict(controllers=("nope",)), "controller 'nope' is unknown"),
         (dict(dtype="float32"), "jax_enable_x64"),
         (dict(chunk_size=0), "chunk_size"),
-        (dict(chunk_size=4096, memory_limit=1e6, too_large="refuse"), "lower --chunk-size"),
+        (dict(chunk_size=4096, memory_limit=1e6, too_large="refuse"), "set --chunk-size to at most 7"),
+        (dict(memory_limit=1e3), "one point alone does not fit"),
+        (dict(grid=("membrane.nu=0.8:1.5:3",)), r"membrane.nu = 0.8 is outside the allowed range \(1, 5\]"),
+        (dict(grid=("membrane.a_hc=-5:100:3",)), r"membrane.a_hc = -5 is outside"),
+        (dict(grid=("membrane.lam=0,1e4",)), r"membrane.lam = 0 is outside"),
+        (dict(threshold=-1), r"SweepConfig.threshold = -1 is outside the allowed range \(0, inf\)"),
+        (dict(threshold="0.02"), "SweepConfig.threshold = '0.02' is not a number"),
+        (dict(duration="5"), "SweepConfig.duration = '5' is not a number"),
+        (dict(grid=()), "the design is empty"),
+        (dict(formats=("png", "jpg")), "formats"),
         (dict(heatmap=("membrane.nu", "plant.c")), "not an axis"),
     ],
 )
@@ -238,6 +255,10 @@ def test_bad_ranges_raise():
         S.parse_axis("membrane.nu")
     with pytest.raises(jf.ParameterError, match="not a number"):
         S.parse_axis("membrane.nu=a:b:3")
+    with pytest.raises(jf.ParameterError, match="empty grid axis"):
+        S.parse_axis("membrane.nu=,")
+    with pytest.raises(jf.ParameterError, match=r"grid axis 'membrane.nu' value = 'x' is not a number"):
+        S.Axis("membrane.nu", ("x",))
 
 
 def test_chunk_shrinks_to_fit_memory():
@@ -261,6 +282,7 @@ def test_cli_list_and_bad_input(capsys):
 
 
 
+@pytest.mark.slow  # seven fresh compiles in subprocesses: minutes on 2 cores
 def test_sweep_bench_reports_the_median_run(tmp_path):
     from jaxforce.sweep import bench as sweep_bench
 
@@ -273,7 +295,7 @@ def test_sweep_bench_reports_the_median_run(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     cmd = [sys.executable, "-m", "jaxforce.sweep.bench", "--quick", "--n", "16", "--repeats", "1", "--sizes", "4",
            "--out", str(tmp_path)]
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)  # 7 fresh compiles
     assert proc.returncode == 0, proc.stderr[-3000:]
     rep = json.loads((tmp_path / "sweep_bench.json").read_text())
     from jaxforce._xla.flags import cpu_has_avx512
@@ -282,5 +304,7 @@ def test_sweep_bench_reports_the_median_run(tmp_path):
     assert len(rep["targets"]) == (7 if wide else 5) and len(rep["scaling"]) == 1
     assert len(rep["vector_width_ratio"]) == (2 if wide else 0)
     assert all(r["rounds"] and r["median"] > 0 and r["auto"] == "512" for r in rep["vector_width_ratio"])
-    assert all(t["n"] == 16 and t["n_failed"] == 0 and t["n_runs"] == 1 for t in rep["targets"])
+    # Diagnosed runs (e.g. large_error in the box's damped corner) are counted, none diverges.
+    assert all(t["n"] == 16 and t["n_diverged"] == 0 and t["n_runs"] == 1
+               for t in rep["targets"])
     assert "median over 1 round(s)" in proc.stdout

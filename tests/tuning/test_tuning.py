@@ -20,7 +20,7 @@ from tuning.objective import build_scenarios, make_objective
 from tuning.optimize import Tuner, load_checkpoint
 from tuning.reparam import Reparam
 
-from .helpers import assert_tree_allclose
+from ..helpers import assert_tree_allclose
 
 TINY = "tuning/configs/tiny.toml"
 GAINS = ["gains.mu", "gains.alpha", "gains.beta", "rbf.kappa", "smc.rho", "smc.theta"]
@@ -32,6 +32,7 @@ def _cfg(**over):
         "train": {"freqs": [0.5, 1.0], "duration": 0.5, "seeds": [0, 1]},
         "heldout": {"freqs": [1.0], "duration": 0.5, "membranes": ["two_layer"], "n_sampled": 0, "seeds": [100]},
         "optimizer": {"iterations": 6, "lr": 0.1, "eval_every": 0},
+        "baseline": {"method": "none"},
     }
     for k, v in over.items():
         base.setdefault(k, {}).update(v) if isinstance(v, dict) else base.__setitem__(k, v)
@@ -83,7 +84,7 @@ def test_reparam_round_trip_and_bounds():
 @pytest.mark.parametrize(
     "over, match",
     [
-        ({"tune": {"params": ["gains.nope"]}}, "not a field"),
+        ({"tune": {"params": ["gains.nope"]}}, "no field .nope."),
         ({"tune": {"params": ["gains.mu"], "bounds": {"gains.mu": [5.0, 1.0]}}}, "inverted"),
         ({"tune": {"params": ["gains.alpha"], "bounds": {"gains.alpha": [-1.0, 1.0]}}}, "must be > 0"),
         ({"optimizer": {"lr": 0.0}}, "optimizer.lr"),
@@ -294,7 +295,7 @@ def test_baseline_controllers_reparam():
         rp = tconfig.build_reparam(cfg)
         assert rp.names == ["k1", "k2", "K1", "filters.fc_F"]
         assert all(s.transform == "log" for s in rp.specs)
-        with pytest.raises(ParameterError, match="not a field"):
+        with pytest.raises(ParameterError, match="unknown parameter"):
             _cfg(controller="mfitsmc", tune={"params": ["gains.mu"]})
     if "pid_dob" not in names:
         pytest.skip("pid_dob not registered")

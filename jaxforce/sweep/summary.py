@@ -1,0 +1,91 @@
+"""Per-controller statistics of a point table, and their plain-text form."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import status as St
+from .table import controllers_of, passed, rows_of
+
+#: Metrics summarised (higher is worse except ``thm1_fraction``).
+SUMMARY_METRICS = ("rmse", "mae", "maxae", "maxae_pct", "tv_u", "thm1_fraction")
+_LISTED = 50  # indices of non-ok points listed per controller
+
+
+def _stats(x: np.ndarray, alpha: float, higher_is_worse: bool = True) -> dict[str, float]:
+    x = x[np.isfinite(x)]
+    if len(x) == 0:
+        return {"mean": math.nan, "median": math.nan, "std": math.nan, "worst": math.nan, "cvar": math.nan, "n": 0}
+    srt = np.sort(x) if higher_is_worse else np.sort(x)[::-1]
+    k = max(1, int(math.ceil((1.0 - alpha) * len(x))))
+    return {"mean": float(np.mean(x)), "median": float(np.median(x)), "std": float(np.std(x)),
+            "worst": float(srt[-1]), "cvar": float(np.mean(srt[-k:])), "n": int(len(x))}
+
+
+def summarize(table: dict[str, np.ndarray], metric: str = "maxae", threshold: float = 0.02, alpha: float = 0.9) -> dict:
+    """Per-controller counts, pass rate and statistics.
+
+    * ``status``: runs per simulator status name (every name of
+      :data:`jaxforce.simulate.STATUS_NAMES`, zeros included); ``n_ok``,
+      ``n_diverged`` (stopped by the simulator), ``n_diagnosed`` (ran to the
+      end but not ok) and ``n_failed`` = not ok (their first indices in
+      ``failed_points``); ``n_not_hurwitz``: points whose gains fail Property 1.
+    * ``pass_rate``: the fraction of *all* points that are ok, do not fail
+      Property 1 and meet ``metric <= threshold``; ``pass_rate_of_ok``: the
+      same over ok points.
+    * ``stats``: over the runs with metrics (all but the diverged ones, so a
+      limit cycle's large error counts); ``cvar`` is the mean of the worst
+      ``ceil((1 - alpha) n)`` (for ``thm1_fraction`` the lowest).
+    """
+    names = St.names()
+    out = {}
+    for name in controllers_of(table):
+        r = rows_of(table, name)
+        code = r["status_code"]
+        ok = r["status"] == "ok"
+        stopped = St.is_diverged(code)
+        ps = passed(r, metric, threshold)
+        counts = {nm: int(np.sum(code == c)) for c, nm in sorted(names.items())}
+        unknown = int(np.sum(~np.isin(code, list(names))))
+        if unknown:
+            counts["unknown"] = unknown
+        out[name] = {
+            "n_points": int(len(code)),
+            "n_ok": int(ok.sum()),
+            "n_failed": int((~ok).sum()),
+            "n_diverged": int(stopped.sum()),
+            "n_diagnosed": int((~ok & ~stopped).sum()),
+            "status": counts,
+            "failed_points": r["point"][~ok][:_LISTED].tolist(),
+            "n_not_hurwitz": int((r["hurwitz"] == 0).sum()),
+            "criterion": f"{metric} <= {threshold:g}",
+            "n_pass": int(ps.sum()),
+            "pass_rate": float(ps.mean()) if len(ps) else math.nan,
+            "pass_rate_of_ok": float(ps[ok].mean()) if ok.any() else math.nan,
+            "cvar_alpha": alpha,
+            "stats": {m: _stats(r[m][~stopped], alpha, m != "thm1_fraction") for m in SUMMARY_METRICS},
+        }
+    return out
+
+
+def format_summary(summary: dict) -> str:
+    """A plain-text table of :func:`summarize`'s output, with a WARNING line per suspect controller."""
+    hdr = (f"{'controller':<12} {'points':>7} {'ok':>7} {'not ok':>7} {'pass':>7}  {'metric':<10} {'mean':>10} "
+           f"{'median':>10} {'worst':>10} {'CVaR':>10}")
+    lines = [hdr, "-" * len(hdr)]
+    for name, s in summary.items():
+        for i, (m, st) in enumerate(s["stats"].items()):
+            head = (f"{name:<12} {s['n_points']:>7} {s['n_ok']:>7} {s['n_failed']:>7} {100 * s['pass_rate']:>6.1f}%"
+                    if i == 0 else " " * 45)
+            lines.append(f"{head}  {m:<10} {st['mean']:>10.4g} {st['median']:>10.4g} {st['worst']:>10.4g} "
+                         f"{st['cvar']:>10.4g}")
+        not_ok = ", ".join(f"{k} {v}" for k, v in s["status"].items() if v and k != "ok")
+        lines.append(f"{'':<12} pass: {s['criterion']}, status ok and Property 1; not ok: {not_ok or 'none'}; "
+                     f"statistics over the {s['n_points'] - s['n_diverged']} runs that did not diverge; "
+                     f"CVaR at alpha = {s['cvar_alpha']}")
+        if s["n_not_hurwitz"]:
+            lines.append(f"{'':<12} WARNING: {s['n_not_hurwitz']} point(s) have feedback gains that fail Property 1 "
+                         "(Hurwitz): column hurwitz = 0; they never pass")
+    return "\n".join(lines)

@@ -1,0 +1,144 @@
+"""One test per class of bad input, through ``jaxforce.cli.main`` in-process.
+
+Every case must give exit code 2, no traceback, and one line on stderr that
+names the field. None of them may compile a closed loop or write a result.
+"""
+
+import json
+
+import pytest
+
+import jaxforce as jf
+from jaxforce.cli import main
+from jaxforce.io import save_params
+
+def clear_error(capsys, argv, field):
+    rc = main(argv)
+    err = capsys.readouterr().err
+    lines = [l for l in err.splitlines() if l.strip() and not l.startswith(("note:", "WARNING: All log"))]
+    assert rc == 2, f"exit {rc}; stderr: {err}"
+    assert "Traceback" not in err
+    assert len(lines) == 1, lines
+    assert field in lines[0], lines[0]
+    return lines[0]
+
+
+@pytest.fixture
+def files(tmp_path):
+    """A valid params file, and a writer for bad JSON files."""
+    good = tmp_path / "good.json"
+    save_params(good, "proposed", jf.controller("proposed").default_params())
+
+    def write(name, obj, raw=False):
+        p = tmp_path / name
+        p.write_text(obj if raw else json.dumps(obj))
+        return str(p)
+
+    return good, write
+
+
+def sim(tmp_path, *args):
+    return ["simulate", "--duration", "0.05", "--no-plot", "--out", str(tmp_path / "out"), *args]
+
+
+def test_string_for_number(tmp_path, capsys, files):
+    _, write = files
+    p = write("p.json", {"controller": "proposed", "params": {"gains": {"mu": "ten"}}})
+    m = write("m.json", {"lam": "stiff", "gamma": 6e5, "nu": 1.5})
+    assert "'ten'" in clear_error(capsys, sim(tmp_path, "--params", p), "gains.mu")
+    assert "'stiff'" in clear_error(capsys, sim(tmp_path, "--membrane", m), "lam")
+    clear_error(capsys, sim(tmp_path, "--freq", "fast"), "--freq")
+    clear_error(capsys, ["export", "--params", p], "gains.mu")
+    clear_error(capsys, ["sweep", "--duration", "0.05", "--params", p, "--grid", "membrane.nu=1.4,1.5",
+                         "--out", str(tmp_path / "s")], "gains.mu")
+    clear_error(capsys, ["tune", "--config", "x.toml", "--iterations", "many"], "--iterations")
+    clear_error(capsys, ["experiment", "table1", "--seeds", "eight"], "--seeds")
+
+
+def test_string_in_sweep_grid(tmp_path, capsys):
+    clear_error(capsys, ["sweep", "--duration", "0.05", "--grid", "membrane.nu=a:b:3", "--out",
+                         str(tmp_path / "s")], "membrane.nu")
+
+
+def test_missing_field(tmp_path, capsys, files):
+    _, write = files
+    m = write("m.json", {"lam": 2e4, "nu": 1.5})
+    assert "gamma" in clear_error(capsys, sim(tmp_path, "--membrane", m), "missing")
+    p = write("p.json", {"params": {}})
+    clear_error(capsys, sim(tmp_path, "--params", p), "'controller'")
+    clear_error(capsys, ["export", "--params", p], "'controller'")
+    clear_error(capsys, ["export", "--format", "yaml"], "--params")
+
+
+def test_out_of_range(tmp_path, capsys, files):
+    _, write = files
+    assert "-1" in clear_error(capsys, sim(tmp_path, "--seed", "-1"), "seed")
+    clear_error(capsys, sim(tmp_path, "--seeds", "0"), "seeds")
+    clear_error(capsys, sim(tmp_path, "--dpi", "0"), "dpi")
+    clear_error(capsys, sim(tmp_path, "--peak", "-0.2"), "Reference.peak")
+    p = write("p.json", {"controller": "proposed", "params": {"gains": {"alpha": -1}}})
+    clear_error(capsys, ["export", "--params", p, "--format", "c-header"], "FeedbackGains.alpha")
+    clear_error(capsys, ["export", "--params", p, "--format", "pdf"], "--format")
+    shape = write("s.json", {"controller": "proposed", "params": {"rbf": {"scale": [1.0, 2.0]}}})
+    clear_error(capsys, sim(tmp_path, "--params", shape), "rbf.scale")
+    clear_error(capsys, ["export", "--params", shape], "rbf.scale")
+
+
+def test_out_of_range_sweep(tmp_path, capsys):
+    clear_error(capsys, ["sweep", "--duration", "0.05", "--threshold", "-1", "--grid", "membrane.nu=1.4,1.5",
+                         "--out", str(tmp_path / "s")], "threshold")
+
+
+def test_nan_or_inf(tmp_path, capsys, files):
+    _, write = files
+    clear_error(capsys, sim(tmp_path, "--freq", "nan"), "freq")
+    clear_error(capsys, sim(tmp_path, "--x0", "inf"), "x0")
+    clear_error(capsys, sim(tmp_path, "--duration", "inf"), "duration")
+    p = write("p.json", '{"controller": "proposed", "params": {"smc": {"rho": NaN}}}', raw=True)
+    clear_error(capsys, sim(tmp_path, "--params", p), "smc.rho")
+    clear_error(capsys, ["export", "--params", p], "smc.rho")
+    m = write("m.json", '{"lam": Infinity, "gamma": 6e5, "nu": 1.5}', raw=True)
+    clear_error(capsys, sim(tmp_path, "--membrane", m), "lam")
+
+
+def test_empty_list(tmp_path, capsys, files):
+    _, write = files
+    clear_error(capsys, sim(tmp_path, "--format", ","), "--format")
+    p = write("p.json", {"controller": "proposed", "params": {"rbf": {"centres": [], "widths": []}}})
+    clear_error(capsys, sim(tmp_path, "--params", p), "rbf.centres")
+
+
+def test_empty_list_sweep(tmp_path, capsys):
+    clear_error(capsys, ["sweep", "--duration", "0.05", "--grid", "membrane.nu=", "--out", str(tmp_path / "s")],
+                "membrane.nu")
+
+
+def test_inconsistent_flags(tmp_path, capsys):
+    clear_error(capsys, sim(tmp_path, "--force", "--resume"), "--resume")
+    clear_error(capsys, ["sweep", "--random", "3", "--lhs", "3"], "--lhs")
+
+
+def test_degenerate_physical_input(tmp_path, capsys):
+    line = clear_error(capsys, sim(tmp_path, "--x0", "5"), "x0")
+    assert "travel" in line and "[-0.01, 0.01] m" in line
+    line = clear_error(capsys, sim(tmp_path, "--freq", "0"), "freq")
+    assert "0 N" in line
+    clear_error(capsys, sim(tmp_path, "--peak", "0"), "peak")
+    clear_error(capsys, sim(tmp_path, "--reference", "step", "--peak", "0"), "peak")
+    assert not (tmp_path / "out").exists()  # nothing written that looks like a result
+
+
+def test_resume_with_nothing_to_resume(tmp_path, capsys):
+    clear_error(capsys, sim(tmp_path, "--resume"), "--resume")
+    assert not (tmp_path / "out" / "run.json").exists()
+
+
+def test_resume_with_nothing_to_resume_tune(tmp_path, capsys):
+    clear_error(capsys, ["tune", "--config", "tuning/configs/tiny.toml", "--resume", "--out",
+                         str(tmp_path / "t")], "--resume")
+
+
+def test_unknown_files_and_names(tmp_path, capsys):
+    clear_error(capsys, ["export", "--params", str(tmp_path / "missing.json")], "missing.json")
+    clear_error(capsys, sim(tmp_path, "--controller", "lqr"), "lqr")
+    clear_error(capsys, ["simulate", "--bogus"], "--bogus")

@@ -1,0 +1,76 @@
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+import jaxforce as jf
+from jaxforce.cli import main
+from jaxforce.export import c_names, to_c_header, to_yaml
+from jaxforce.io import load_params, read_params_file, save_params
+
+
+@pytest.fixture
+def tuned(tmp_path):
+    p = jf.controller("proposed").default_params()
+    p = p.replace(gains=p.gains.replace(mu=12.345678901234567), rbf=p.rbf.replace(centres=p.rbf.centres + 0.125))
+    path = tmp_path / "best.json"
+    save_params(path, "proposed", p, Ts=1e-3, tuned_by="test")
+    return path, p
+
+
+def test_c_header_compiles_and_holds_the_values(tmp_path, tuned, capsys):
+    path, p = tuned
+    header = tmp_path / "jf_gains.h"
+    assert main(["export", "--params", str(path), "--format", "c-header", "--out", str(header)]) == 0
+    text = header.read_text()
+    assert "#ifndef JAXFORCE_PARAMS_PROPOSED_H" in text and text.rstrip().endswith("*/")
+    assert "#define JF_GAINS_MU 12.345678901234567 /* -, eq. 13 */" in text
+    assert "static const double JF_RBF_CENTRES[27][3] = {" in text and "JF_SCHEMA_VERSION 2" in text
+    assert str(path) in text and f'"{jf.__version__}"' in text
+    cc = shutil.which("cc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    prog = tmp_path / "check.c"
+    prog.write_text('#include <stdio.h>\n#include "jf_gains.h"\n#include "jf_gains.h"\n'
+                    'int main(void) { printf("%.17g %.17g %d %.17g\\n", JF_GAINS_MU, JF_RBF_CENTRES[26][2], '
+                    "JF_RBF_CENTRES_DIM0, JF_TS); return 0; }\n")
+    exe = tmp_path / "check"
+    subprocess.run([cc, "-std=c99", "-Wall", "-Werror", "-o", str(exe), str(prog)], check=True, cwd=tmp_path)
+    mu, c, n, Ts = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()
+    assert float(mu) == float(p.gains.mu) and float(c) == float(np.asarray(p.rbf.centres)[26, 2])
+    assert int(n) == 27 and float(Ts) == 1e-3
+
+
+def test_json_export_round_trips_and_yaml_parses(tmp_path, tuned, capsys):
+    path, p = tuned
+    assert main(["export", "--params", str(path), "--format", "json"]) == 0
+    out = tmp_path / "again.json"
+    out.write_text(capsys.readouterr().out)
+    doc = json.loads(out.read_text())
+    assert doc["units"]["gains.alpha"] == "s" and doc["Ts"] == 1e-3 and doc["source"] == str(path)
+    _, q = load_params(out)
+    assert float(q.gains.mu) == float(p.gains.mu)
+    yaml_text = to_yaml(read_params_file(path))
+    assert "alpha: 0.01  # s, eq. 13" in yaml_text
+    yaml = pytest.importorskip("yaml")
+    y = yaml.safe_load(yaml_text)
+    assert y["params"]["gains"]["mu"] == float(p.gains.mu) and y["schema_version"] == 2
+    np.testing.assert_array_equal(np.asarray(y["params"]["rbf"]["centres"]), np.asarray(p.rbf.centres))
+
+
+def test_export_refuses_to_overwrite_other_content(tmp_path, tuned, capsys):
+    path, _ = tuned
+    out = tmp_path / "g.h"
+    out.write_text("mine")
+    assert main(["export", "--params", str(path), "--format", "c-header", "--out", str(out)]) == 2
+    assert "--force" in capsys.readouterr().err and out.read_text() == "mine"
+    assert main(["export", "--params", str(path), "--format", "c-header", "--out", str(out), "--force"]) == 0
+
+
+def test_c_names_keep_case_only_when_upper_case_collides(tmp_path):
+    assert c_names(["gains.mu", "k1", "K1"]) == {"gains.mu": "JF_GAINS_MU", "k1": "JF_k1", "K1": "JF_K1"}
+    save_params(tmp_path / "p.json", "mfitsmc", jf.controller("mfitsmc").default_params())
+    text = to_c_header(read_params_file(tmp_path / "p.json"))
+    assert "#define JF_k1 50.0 /* 1/s, baseline ii */" in text and "#define JF_K1 1.0 " in text

@@ -1,0 +1,208 @@
+"""pycma baseline (budget), batched per-problem tuning, bad input of issues 15/17 (clear errors before compiling)."""
+
+from __future__ import annotations
+
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxforce
+from jaxforce import ParameterError
+from tuning import config as tconfig
+from tuning.baseline import default_popsize, generations, run_baseline
+
+from ..helpers import assert_tree_allclose
+from .fakes import Fake, scenarios
+
+GAINS = ["gains.mu", "gains.alpha", "gains.beta", "rbf.kappa", "smc.rho", "smc.theta"]
+
+
+def _data(**over):
+    base = {
+        "tune": {"params": GAINS},
+        "train": {"freqs": [1.0], "duration": 0.2, "seeds": [0]},
+        "heldout": {"freqs": [1.0], "duration": 0.2, "membranes": ["two_layer"], "n_sampled": 0, "seeds": [100]},
+        "optimizer": {"iterations": 3, "lr": 0.1, "eval_every": 0, "guard": True, "resample_noise": False},
+        "baseline": {"method": "none"},
+    }
+    for k, v in over.items():
+        if isinstance(v, dict):
+            base.setdefault(k, {}).update(v)
+        else:
+            base[k] = v
+    return base
+
+
+# -- pycma ---------------------------------------------------------------------------
+@pytest.mark.parametrize("budget", [36, 50, 107, 200])
+def test_pycma_never_exceeds_its_budget(budget):
+    obj, sc = Fake(), scenarios(4, 3)
+    z0 = {"a": jnp.asarray(0.0), "b": jnp.asarray([0.0, 0.0])}
+    pop = default_popsize(3)
+    assert pop == 7  # pycma's 4 + floor(3 ln 3)
+    evals = []
+    res = run_baseline(obj, lambda g: sc, z0, method="cmaes", popsize=0, sigma0=0.3, budget=budget, seed=0,
+                       eval_fn=lambda z: evals.append(1) or 0.0, progress=False)
+    assert res["sims"] <= budget and res["sims"] == (budget // (pop * 4)) * pop * 4
+    assert res["popsize"] == pop and res["generations"] == budget // (pop * 4)
+
+
+def test_pycma_improves_and_handles_bounds_in_z():
+    obj, sc = Fake(amp=0.0), scenarios(4, 3, spread=0.0)  # minimum at x = 1
+    z0 = {"a": jnp.asarray(0.0), "b": jnp.asarray([0.0, 0.0])}
+    res = run_baseline(obj, lambda g: sc, z0, method="cmaes", popsize=0, sigma0=0.5, budget=4 * 7 * 60, seed=1,
+                       progress=False)
+    x = np.concatenate([np.ravel(res["z"][k]) for k in sorted(res["z"])])
+    np.testing.assert_allclose(x, 1.0, atol=1e-3)
+
+
+def test_budget_below_one_generation_is_an_error(tmp_path, capsys):
+    with pytest.raises(ParameterError, match=r"baseline.budget = 10 simulations is smaller than one cmaes generation"):
+        generations(10, 9, 6)
+    with pytest.raises(ParameterError, match=r"baseline.budget = 20 .*popsize 9 x 3 scenarios = 27.*allowed: >= 27"):
+        tconfig.from_dict(_data(train={"freqs": [0.2, 0.5, 1.0]}, baseline={"method": "cmaes", "budget": 20}))
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[tune]\nparams = ["gains.mu"]\n[train]\nfreqs = [1.0]\nseeds = [0]\n'
+                   '[optimizer]\niterations = 1\n[baseline]\nbudget = 3\n')
+    from jaxforce.cli.main import main
+
+    assert main(["tune", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "baseline.budget = 3" in err[0] and "allowed: >= " in err[0]
+
+
+# -- bad input -----------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "over, match",
+    [
+        ({"optimizer": {"estimator": "adjoint"}}, r"optimizer.estimator = 'adjoint'.*allowed: \['pathwise'"),
+        ({"tune": {"params": ["rbf.nope"]}}, r"'rbf.nope' is not a field.*allowed"),
+        ({"train": {"freqs": []}}, r"train.freqs is empty"),
+        ({"heldout": {"membranes": [], "n_sampled": 0}}, r"heldout.membranes is empty and heldout.n_sampled = 0"),
+        ({"train": {"seeds": []}}, r"train.seeds is empty"),
+        ({"tune": {"params": ["rbf.centres"], "rbf_box": [[0.1, -1.5, -1.5], [1.5, 1.5, 1.5]]}},
+         r"rbf.centres\[0\] = \[0.0, -1.0, -1.0\] is outside the RBF input box"),
+        ({"tune": {"params": ["rbf.centres"], "rbf_box": [[0, 0], [1, 1]]}}, r"tune.rbf_box"),
+    ],
+)
+def test_bad_input_names_field_value_and_range(over, match):
+    with pytest.raises(ParameterError, match=match):
+        tconfig.from_dict(_data(**over))
+
+
+def test_params_file_with_an_array_of_the_wrong_shape(tmp_path):
+    ctrl = jaxforce.controller("proposed")
+    p = ctrl.default_params()
+    good = jaxforce.io.params_to_json("proposed", p)
+    path = tmp_path / "p.json"
+    for leaf, value in (("scale", [5e-4, 2e-3]), ("centres", np.zeros((27, 2)).tolist())):
+        bad = json.loads(json.dumps(good))
+        bad["params"]["rbf"][leaf] = value
+        path.write_text(json.dumps(bad))
+        with pytest.raises(ParameterError, match=rf"{leaf}.*shape"):
+            tconfig.from_dict(_data(start_params=str(path)))
+
+
+def test_highdim_config_tunes_over_100_scalars_in_reverse_mode():
+    cfg = tconfig.load("tuning/configs/highdim.toml")
+    rp = tconfig.build_reparam(cfg)
+    z = rp.init()
+    n = tconfig.count_scalars(z)
+    assert n >= 100 and n == 6 + 27 * 3 + 27 + 3
+    assert not tconfig.uses_forward_mode(cfg.optimizer, n)
+    # centres stay inside the box for any z (bounded identity), and z0 maps back to the start
+    lo, hi = tconfig.rbf_box(cfg)
+    q = rp.to_params({**z, "rbf.centres": jnp.full((27, 3), 40.0)})
+    assert np.all(np.asarray(q.rbf.centres) <= hi) and np.all(np.asarray(q.rbf.centres) >= lo)
+    assert_tree_allclose(rp.to_params(z).rbf, rp.base.rbf, rtol=1e-9, atol=1e-12)
+
+
+def test_resume_without_a_checkpoint_is_exit_2(tmp_path, capsys):
+    from jaxforce.cli.main import main
+
+    assert main(["tune", "--config", "tuning/configs/tiny.toml", "--out", str(tmp_path / "none"), "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "--resume: no checkpoint" in err and "nothing to resume" in err
+    assert not (tmp_path / "none").exists()  # nothing left behind that looks like a result
+
+
+def test_cli_help_texts():
+    import argparse
+
+    from tuning.cli import add_arguments
+
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    helps = {a.dest: a.help for a in p._actions}
+    for k in ("seed", "iterations", "lr", "batch_size", "estimator", "per_scenario"):
+        assert helps[k], k
+
+
+# -- batched per-problem tuning ----------------------------------------------------------
+def test_batched_tuning_equals_each_problem_alone():
+    from tuning.batched import scenarios_for_membrane, tune_batched
+    from tuning.objective import make_objective
+    from tuning.optimize import Tuner
+
+    cfg = tconfig.from_dict(_data())
+    mems = [(2.0e4, 6.0e5, 1.5), (6.0e4, 3.0e6, 1.7)]
+    res = tune_batched(cfg, mems)
+    assert len(res) == 2
+    ctrl, _ = tconfig.start_params(cfg)
+    rp = tconfig.build_reparam(cfg)
+    obj = make_objective(ctrl, rp, cfg.train, cfg.objective)
+    for (lam, gamma, nu), r in zip(mems, res):
+        sc = scenarios_for_membrane(cfg.train, lam, gamma, nu)
+        tu = Tuner(obj, sc, cfg.optimizer, cfg.seed)
+        alone = tu.run(tu.init(rp.init()), progress=False)
+        assert_tree_allclose(r["z_final"], alone.z, rtol=1e-9, atol=1e-12)
+        assert [h["accepted"] for h in r["history"]] == [h["accepted"] for h in alone.history]
+        np.testing.assert_allclose([h["loss"] for h in r["history"]], [h["loss"] for h in alone.history], rtol=1e-9)
+        assert r["objective"] <= r["start_objective"]
+        assert float(r["params"].smc.boundary) == 0.0
+    assert res[0]["objective"] != res[1]["objective"]  # two different problems
+    with pytest.raises(ParameterError, match="membrane nu"):
+        tune_batched(cfg, [(2e4, 6e5, 0.5)])
+    with pytest.raises(ParameterError, match="list of problems is empty"):
+        tune_batched(cfg, [])
+
+
+# -- honest headline and history plot (issue 17) -------------------------------------------
+def test_headline_when_no_iterate_is_certified():
+    from types import SimpleNamespace
+
+    from tuning.pipeline import _compare
+
+    hist = [{"iteration": i, "sims": 10 * (i + 1), "eval_exact": 5.0 - i} for i in range(4)]
+    st = SimpleNamespace(history=hist, sims=40)
+    b = {"method": "cmaes", "history": [{"sims": 36, "eval_exact": 4.5}], "sims": 36, "wall_s": 0.0, "popsize": 9,
+         "generations": 1}
+    v = _compare(st, b, 6.0, 0.0, None, picked="start (no certified candidate)", returned_loss=6.0)
+    assert "START" in v["verdict"] and "target met" not in v["verdict"] and v["grad_final"] == 6.0
+    v = _compare(st, b, 6.0, 0.0, None, picked="final", returned_loss=2.0)
+    assert v["grad_final"] == 2.0 and "does NOT beat" not in v["verdict"]
+
+
+def test_history_figure_notes_clipping_and_a_pinned_bound(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tuning.report import history_figure
+
+    h = [{"iteration": i, "loss": 3.0 - 0.1 * i, "skipped": False, "grad_norm": {"gains.mu": 10.0 ** (i * 10)},
+          "grad_norm_total": 10.0 ** (i * 10), "clipped": i > 0, "values": {"gains.mu": 10.0 + i},
+          **({"eval_exact": 3.0 - 0.2 * i} if i % 2 == 0 else {})} for i in range(5)]
+    h[2]["loss"], h[2]["skipped"], h[2]["grad_norm"] = None, True, {"gains.mu": None}
+    fig = history_figure(h, 1.0, {"gains.alpha": ["lower", 1e-3]}, plt)
+    texts = [t.get_text() for ax in fig.axes for t in ax.texts]
+    assert any("4 of 5 steps clipped" in t for t in texts)
+    assert any("gains.alpha pinned at its lower bound" in t for t in texts)
+    labels = [l.get_label() for l in fig.axes[0].lines]
+    assert any("best so far" in l for l in labels)
+    assert "objective" in fig.axes[0].get_ylabel() and "mN" in fig.axes[0].get_ylabel()
+    fig.savefig(tmp_path / "loss.png")
+    plt.close(fig)

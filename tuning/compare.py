@@ -1,0 +1,407 @@
+"""Gradient estimators against pycma at equal simulations: training and held-out objective vs simulations used.
+
+    python -m tuning.compare                                        # all problems, 5 seeds, the configs' budgets
+    python -m tuning.compare --problems paper,robust --seeds 5 --budget 1080 --out tuning/results/compare
+    python -m tuning.compare --problems paper --seeds 2 --budget 108 --methods pathwise,cmaes --out /tmp/c  # smoke
+    python -m tuning.compare --merge A/compare.json B/compare.json --out tuning/results/compare  # parallel parts
+
+Problems (``tuning/configs/compare/*.toml``: the shipped configs' tuned parameters and scenario kinds at a
+reduced scale, with their own noise and membrane seeds; held-out sets disjoint from training):
+``paper`` (6-D), ``robust`` (6-D, log objective over sampled membranes), ``highdim`` (117 scalars).
+Methods: every gradient estimator of :mod:`tuning.estimators` and pycma's CMA-ES (``cmaes``), each
+with ``budget`` simulations (scenario runs) per run: a gradient method runs
+``budget // sims_per_step`` steps (the guard's forward batch counted), pycma whole generations of its
+default population. The seeds (0 .. seeds-1) drive minibatches, sensor-noise resampling, smoothing
+offsets and pycma's sampling; all seeds of a gradient method are tuned at once
+(:class:`tuning.optimize.BatchedTuner`). The loss guard is on as configured; the stability certificate
+is not applied (pycma has none either; ``jaxforce tune`` applies both).
+
+Writes ``compare.json`` (every curve and per-seed value, the configs, seeds, versions via
+:func:`jaxforce.io.manifest`), ``compare.md`` (tables, targets) and ``compare.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+PROBLEMS = {"paper": "tuning/configs/compare/paper.toml", "robust": "tuning/configs/compare/robust.toml",
+            "highdim": "tuning/configs/compare/highdim.toml"}
+GRADIENT_METHODS = ("pathwise", "smoothing", "alpha_order", "zero_order", "trimmed")
+METHODS = GRADIENT_METHODS + ("cmaes",)
+# Samples per scenario and step of each sampling estimator (zero_order / alpha_order: antithetic pairs).
+SAMPLES = {"smoothing": 4, "trimmed": 4, "alpha_order": 2, "zero_order": 2}
+N_EVAL = 12  # evaluation points per gradient run (plus the start and the end)
+
+
+def _q(vals):
+    import numpy as np
+
+    v = np.asarray(vals, dtype=float)
+    return {"median": float(np.median(v)), "q25": float(np.percentile(v, 25)), "q75": float(np.percentile(v, 75)),
+            "per_seed": v.tolist()}
+
+
+def _time(fn, args, repeats=3):
+    import jax
+
+    jax.block_until_ready(fn(*args))
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts)
+
+
+def run_problem(name: str, path: str, seeds: list[int], budget: int | None, methods: list[str],
+                progress: bool = True) -> dict:
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from . import config as tconfig
+    from .baseline import run_baseline
+    from .config import count_scalars, uses_forward_mode
+    from .objective import build_scenarios, make_objective, value_and_grad
+    from .optimize import BatchedTuner, Tuner
+
+    cfg = tconfig.load(path)
+    B = int(budget or cfg.baseline_budget())
+    ctrl, _ = tconfig.start_params(cfg)
+    rp = tconfig.build_reparam(cfg)
+    train, _ = build_scenarios(cfg.train)
+    heldout, _ = build_scenarios(cfg.heldout)
+    tobj = make_objective(ctrl, rp, cfg.train, cfg.objective, checkpoint=True)
+    hobj = make_objective(ctrl, rp, cfg.heldout, cfg.objective, checkpoint=False)
+    z0 = rp.init()
+    n = count_scalars(z0)
+    S = len(seeds)
+    stack = lambda zs: jax.tree_util.tree_map(lambda *a: jnp.stack(a), *zs)
+    ev_tr = jax.jit(jax.vmap(lambda z: tobj.loss(z, train, 0.0)[0]))
+    ev_ho = jax.jit(jax.vmap(lambda z: hobj.loss(z, heldout, 0.0)[0]))
+    ev = lambda zs: (np.asarray(ev_tr(stack(zs)), float).tolist(), np.asarray(ev_ho(stack(zs)), float).tolist())
+    start_tr, start_ho = ev([z0])
+    out = {"config": cfg.as_dict(), "config_path": path, "budget": B, "n_scalars": n, "n_train": train.size,
+           "n_heldout": heldout.size, "start": {"train": start_tr[0], "heldout": start_ho[0]}, "methods": {}}
+    # Cost: one forward pass of the training batch (S copies, as the batched steps run), and the pathwise
+    # gradient in the tuner's mode for this dimension.
+    forward = uses_forward_mode(cfg.optimizer, n)
+    trains = stack([train] * S)
+    b0 = jnp.asarray(cfg.optimizer.boundary_start, jnp.result_type(float))
+    fwd = jax.jit(jax.vmap(lambda z, sc: tobj.loss(z, sc, b0)[0]))
+    grad = jax.jit(jax.vmap(lambda z, sc: value_and_grad(lambda y: tobj.loss(y, sc, b0), forward)(z)[1]))
+    zs0 = stack([z0] * S)
+    t_fwd = _time(fwd, (zs0, trains))
+    t_grad = _time(grad, (zs0, trains))
+    out["cost"] = {"forward_batch_s": t_fwd, "pathwise_grad_s": t_grad, "grad_ratio": t_grad / t_fwd,
+                   "grad_mode": "forward" if forward else "reverse (checkpointed)", "batch": f"{S} x {train.size}"}
+    if progress:
+        print(f"[{name}] {n} scalars, {train.size} train / {heldout.size} held-out scenarios, budget {B} sims; "
+              f"pathwise gradient {t_grad / t_fwd:.2f}x a forward pass ({out['cost']['grad_mode']})", flush=True)
+    for m in methods:
+        t0 = time.perf_counter()
+        if m == "cmaes":
+            res = {"sims": [], "train": [], "heldout": []}
+            finals = []
+            pop = cfg.baseline.population(n)
+            gens = B // (pop * cfg.batch_size())
+            every = max(1, gens // N_EVAL)
+            curves = []
+            for seed in seeds:
+                tu = Tuner(tobj, train, cfg.optimizer, seed)
+                stream = {"key": jax.random.PRNGKey(seed)}
+
+                def batch_fn(g, tu=tu, stream=stream):
+                    stream["key"], sub = jax.random.split(stream["key"])
+                    return tu.batch(sub)
+
+                pts = [(0, z0)]
+                cb = lambda g, d, pts=pts: pts.append((d["sims"], d["z"])) if (g % every == 0 or g == gens - 1) else None
+                b = run_baseline(tobj, batch_fn, z0, method="cmaes", popsize=pop, sigma0=cfg.baseline.sigma0,
+                                 budget=B, seed=seed, progress=False, callback=cb)
+                assert b["sims"] <= B
+                curves.append(pts)
+                finals.append(b["sims"])
+            res["sims"] = [p[0] for p in curves[0]]
+            for k in range(len(res["sims"])):
+                tr, ho = ev([c[k][1] for c in curves])
+                res["train"].append(tr)
+                res["heldout"].append(ho)
+            info = {"popsize": pop, "generations": gens, "sims_per_step": pop * cfg.batch_size(), "steps": gens,
+                    "sims_used": finals}
+        else:
+            ocfg = dataclasses.replace(cfg.optimizer, estimator=m, samples=SAMPLES.get(m, cfg.optimizer.samples),
+                                       smoothing_start=None if m != "pathwise" else cfg.optimizer.smoothing_start,
+                                       smoothing_end=None if m != "pathwise" else cfg.optimizer.smoothing_end)
+            per = ocfg.sims_per_step(cfg.batch_size())
+            iters = B // per
+            if iters < 1:
+                out["methods"][m] = {"error": f"budget {B} < one step ({per} sims)"}
+                continue
+            ocfg = dataclasses.replace(ocfg, iterations=iters)
+            ocfg.check()
+            tu = Tuner(tobj, train, ocfg, 0)
+            bt = BatchedTuner(tu, [train] * S)
+            states = bt.init([z0] * S, seeds)
+            every = max(1, iters // N_EVAL)
+            res = {"sims": [], "train": [], "heldout": []}
+            walls = []
+            for it in range(iters + 1):
+                if it % every == 0 or it == iters:
+                    tr, ho = ev([s.z for s in states])
+                    res["sims"].append(it * per)
+                    res["train"].append(tr)
+                    res["heldout"].append(ho)
+                if it == iters:
+                    break
+                states = bt.step(states)
+                walls.append(states[0].history[-1]["wall_s"] * S)  # the batched call's wall time
+            t_step = statistics.median(walls[1:] if len(walls) > 1 else walls)  # the first one compiles
+            info = {"sims_per_step": per, "steps": iters, "samples": ocfg.n_samples,
+                    "sigma": [ocfg.sigma_start, ocfg.sigma_end],
+                    "step_s": t_step, "step_cost_x_forward_batch": t_step / t_fwd,
+                    "cost_per_sim_forward_equiv": t_step / t_fwd * cfg.batch_size() / per,
+                    "skipped": [s.n_skipped for s in states],
+                    "accepted": [sum(bool(r.get("accepted")) for r in s.history) for s in states]}
+            if m == "alpha_order":
+                info["alpha_mean"] = float(np.mean([r["alpha"] for s in states for r in s.history]))
+                info["fallback_mean"] = float(np.mean([r["fallback"] for s in states for r in s.history]))
+            if m == "trimmed":
+                info["trimmed_mean"] = float(np.mean([r["trimmed"] for s in states for r in s.history]))
+        res["final"] = {"train": _q(res["train"][-1]), "heldout": _q(res["heldout"][-1])}
+        res.update(info)
+        res["wall_s"] = time.perf_counter() - t0
+        out["methods"][m] = res
+        if progress:
+            f = res["final"]
+            print(f"[{name}] {m:<12} final train {f['train']['median']:.4g} [{f['train']['q25']:.4g}, "
+                  f"{f['train']['q75']:.4g}]  held-out {f['heldout']['median']:.4g}  ({res['wall_s']:.0f} s)",
+                  flush=True)
+    _targets(name, out)
+    return out
+
+
+def _reach(res: dict, level: float) -> float:
+    """Median over seeds of the first simulation count at which the training objective is <= level."""
+    import numpy as np
+
+    sims, tr = res["sims"], np.asarray(res["train"], float)  # (points, seeds)
+    first = []
+    for j in range(tr.shape[1]):
+        hit = np.flatnonzero(tr[:, j] <= level)
+        first.append(sims[hit[0]] if hit.size else math.inf)
+    return float(np.median(first))
+
+
+def _targets(name: str, out: dict) -> None:
+    ms = out["methods"]
+    if "cmaes" not in ms:
+        return
+    cm = ms["cmaes"]["final"]
+    rows = {}
+    for m, r in ms.items():
+        if m == "cmaes" or "final" not in r:
+            continue
+        f = r["final"]
+        d_tr = (f["train"]["median"] - cm["train"]["median"]) / abs(cm["train"]["median"])
+        d_ho = (f["heldout"]["median"] - cm["heldout"]["median"]) / abs(cm["heldout"]["median"])
+        reach = _reach(r, cm["train"]["median"])
+        row = {"rel_train": d_tr, "rel_heldout": d_ho, "reach_sims": reach}
+        if name == "highdim":
+            row["met"] = bool(reach <= out["budget"] / 5 and f["heldout"]["median"] <= cm["heldout"]["median"])
+        else:
+            row["met"] = bool(d_tr <= 0.01 and d_ho <= 0.01)
+        rows[m] = row
+    out["targets"] = rows
+
+
+def markdown(res: dict) -> str:
+    m = res["meta"]
+    L = ["# Gradient estimators vs pycma at equal simulations", "",
+         f"`{m['command']}` — seeds {m['seeds']}, {m['wall_s'] / 60:.1f} min wall, {m.get('cpu_s', 0) / 60:.1f} "
+         f"min of CPU time, on the shared 2-core machine (load average {m['load_start']:.1f} at the start, "
+         f"{m.get('load_end', float('nan')):.1f} at the end). Versions and configs: `compare.json` (manifest)."
+         + (f" **Not run yet: {', '.join(m['not_run'])}** (the same command produces them)." if m.get("not_run") else ""),
+         "",
+         "Scale (reduced so that the whole study fits about half an hour of one core): each problem's config in "
+         "`tuning/configs/compare/`; budget = simulations (scenario runs) per run, a gradient step counting its "
+         "estimator's runs plus the guard's forward batch. Objective: mean over scenarios of 1e3 (RMSE + MaxAE) "
+         "in mN (robust: the mean of log of it). Final values: median [25 %, 75 %] over seeds of the current "
+         "point (gradient: the iterate; pycma: the distribution mean) at the end of the budget. "
+         "`x fwd`: one step's wall time over one forward pass of the training batch (both over the seeds at "
+         "once); `per sim`: the same per simulation counted, in forward-run equivalents. `reach`: median "
+         "simulations until the training objective is at or below pycma's final median (inf: never).", ""]
+    for name, p in res["problems"].items():
+        L += [f"## {name}: {p['n_scalars']} scalars, {p['n_train']} training / {p['n_heldout']} held-out "
+              f"scenarios, budget {p['budget']} simulations", "",
+              f"Start: train {p['start']['train']:.4g}, held-out {p['start']['heldout']:.4g}. Pathwise gradient "
+              f"({p['cost']['grad_mode']}): {p['cost']['grad_ratio']:.2f}x a forward pass of the batch "
+              f"({p['cost']['batch']} scenarios).", "",
+              "| method | sims/step | steps | x fwd | per sim | final train | final held-out | reach | vs pycma "
+              "(train / held-out) | target |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+        for meth, r in p["methods"].items():
+            if "final" not in r:
+                L.append(f"| {meth} | - | - | - | - | {r.get('error')} | | | | |")
+                continue
+            f = r["final"]
+            fmt = lambda d: f"{d['median']:.4g} [{d['q25']:.4g}, {d['q75']:.4g}]"
+            t = p.get("targets", {}).get(meth)
+            cost = (f"{r['step_cost_x_forward_batch']:.2f} | {r['cost_per_sim_forward_equiv']:.2f}"
+                    if "step_cost_x_forward_batch" in r else "- | 1 (forward runs)")
+            vs = f"{100 * t['rel_train']:+.1f} % / {100 * t['rel_heldout']:+.1f} %" if t else "-"
+            reach = f"{t['reach_sims']:.0f}" if t else "-"
+            L.append(f"| {meth} | {r['sims_per_step']} | {r['steps']} | {cost} | {fmt(f['train'])} | "
+                     f"{fmt(f['heldout'])} | {reach} | {vs} | {('met' if t['met'] else 'not met') if t else '-'} |")
+        extra = []
+        for meth in ("alpha_order", "trimmed"):
+            r = p["methods"].get(meth, {})
+            if "alpha_mean" in r:
+                extra.append(f"alpha_order: mean first-order weight {r['alpha_mean']:.2f}, robustness fallback in "
+                             f"{100 * r['fallback_mean']:.0f} % of scenario-steps")
+            if "trimmed_mean" in r:
+                extra.append(f"trimmed: {100 * r['trimmed_mean']:.0f} % of scenario-steps left out")
+        if extra:
+            L += ["", "; ".join(extra) + "."]
+        L.append("")
+    L += ["Targets: 6-D: median final objective within 1 % of pycma's or better on training and held-out; "
+          "highdim: reach pycma's final training objective within budget/5 simulations with held-out no worse. "
+          "The plot `compare.png` shows medians and IQR bands against simulations used.", ""]
+    return "\n".join(L)
+
+
+def plot(res: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    probs = list(res["problems"])
+    fig, axes = plt.subplots(2, len(probs), figsize=(4.6 * len(probs), 6.4), dpi=90, squeeze=False)
+    for j, name in enumerate(probs):
+        p = res["problems"][name]
+        log = p["config"]["objective"]["transform"] == "log"
+        for i, which in enumerate(("train", "heldout")):
+            ax = axes[i, j]
+            for meth, r in p["methods"].items():
+                if "final" not in r:
+                    continue
+                v = np.asarray(r[which], float)
+                med, lo, hi = np.median(v, 1), np.percentile(v, 25, 1), np.percentile(v, 75, 1)
+                style = dict(lw=2.2, color="k") if meth == "cmaes" else dict(lw=1.4)
+                line, = ax.plot(r["sims"], med, label="pycma CMA-ES" if meth == "cmaes" else meth, **style)
+                ax.fill_between(r["sims"], lo, hi, color=line.get_color(), alpha=0.15)
+            ax.axvline(p["budget"] / 5, color="0.6", ls=":", lw=1)
+            ax.set_xlabel("simulations used (scenario runs)")
+            unit = "mean log(J / 1 mN)" if log else "objective J = RMSE + MaxAE (mN)"
+            ax.set_ylabel(f"{'training' if which == 'train' else 'held-out'}: {unit}")
+            ax.set_title(f"{name} ({p['n_scalars']} scalars), {'training' if which == 'train' else 'held-out'}",
+                         fontsize=9)
+            ax.grid(alpha=0.3)
+        axes[0, j].legend(fontsize=7)
+    fig.suptitle("median and interquartile range over seeds; dotted: budget / 5", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def merge(paths: list[str], out: Path) -> int:
+    """Combine the problems of several ``compare.json`` files (same seeds) into one study."""
+    import json
+
+    from jaxforce.io import atomic_write_text, write_json
+
+    parts = [json.loads(Path(p).read_text()) for p in paths]
+    res = {"problems": {}, "parts": []}
+    for p, part in zip(paths, parts):
+        res["problems"].update(part["problems"])
+        res["parts"].append({"file": p, "meta": part["meta"], "manifest": part["manifest"]})
+    m0 = parts[0]["meta"]
+    res["meta"] = {"command": " ; ".join(part["meta"]["command"] for part in parts), "seeds": m0["seeds"],
+                   "wall_s": max(part["meta"]["wall_s"] for part in parts),
+                   "cpu_s": sum(part["meta"].get("cpu_s", 0.0) for part in parts),
+                   "load_start": m0["load_start"], "load_end": max(part["meta"].get("load_end", 0) for part in parts),
+                   "cpu_count": m0.get("cpu_count"),
+                   "not_run": sorted({q for part in parts for q in part["meta"].get("not_run", [])}
+                                     - set(res["problems"]))}
+    res["manifest"] = parts[0]["manifest"]
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "compare.json", res)
+    atomic_write_text(out / "compare.md", markdown(res))
+    plot(res, out / "compare.png")
+    print(f"merged {len(parts)} studies into {out / 'compare.md'}")
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tuning.compare", description=__doc__.splitlines()[0])
+    ap.add_argument("--problems", default="paper,robust,highdim", help=f"comma-separated subset of {list(PROBLEMS)}")
+    ap.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated subset of {list(METHODS)}")
+    ap.add_argument("--seeds", type=int, default=5, help="number of run seeds (0 .. N-1), >= 1")
+    ap.add_argument("--budget", type=int, default=None,
+                    help="simulations per run (default: each problem config's baseline.budget)")
+    ap.add_argument("--out", default="tuning/results/compare", help="output folder")
+    ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
+                    help="only merge the problems of these compare.json files (runs of disjoint --problems, e.g. "
+                         "in parallel processes) into OUT's compare.json/md/png")
+    a = ap.parse_args(argv)
+    if a.merge:
+        return merge(a.merge, Path(a.out))
+    import jaxforce
+
+    jaxforce.xla_env.apply(fast=True)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import os
+
+    from jaxforce import ParameterError
+    from jaxforce.io import atomic_write_text, manifest, write_json
+
+    try:
+        probs = [p for p in a.problems.split(",") if p]
+        meths = [m for m in a.methods.split(",") if m]
+        bad = [p for p in probs if p not in PROBLEMS] or None
+        if bad or not probs:
+            raise ParameterError(f"--problems = {a.problems!r}; allowed: a comma-separated subset of {list(PROBLEMS)}")
+        if not meths or any(m not in METHODS for m in meths):
+            raise ParameterError(f"--methods = {a.methods!r}; allowed: a comma-separated subset of {list(METHODS)}")
+        if a.seeds < 1:
+            raise ParameterError(f"--seeds = {a.seeds}; allowed: an integer >= 1")
+        if a.budget is not None and a.budget < 1:
+            raise ParameterError(f"--budget = {a.budget}; allowed: an integer >= 1 (simulations)")
+    except ParameterError as exc:
+        print(f"python -m tuning.compare: error: {exc}", file=sys.stderr)
+        return 2
+    seeds = list(range(a.seeds))
+    t0 = time.perf_counter()
+    load = os.getloadavg()[0]
+    res = {"problems": {}}
+    cmd = "python -m tuning.compare " + " ".join(argv if argv is not None else sys.argv[1:])
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for i, p in enumerate(probs):
+        res["problems"][p] = run_problem(p, PROBLEMS[p], seeds, a.budget, meths, progress=not a.quiet)
+        # Written after every problem: an interrupted study keeps the problems it finished.
+        res["meta"] = {"command": cmd.strip(), "seeds": seeds, "wall_s": time.perf_counter() - t0,
+                       "load_start": load, "load_end": os.getloadavg()[0], "cpu_count": os.cpu_count(),
+                       "cpu_s": time.process_time(), "not_run": probs[i + 1:]}
+        res["manifest"] = manifest({"problems": {q: PROBLEMS[q] for q in probs}, "methods": meths, "seeds": seeds,
+                                    "budget": a.budget, "samples": SAMPLES}, seeds[0])
+        write_json(out / "compare.json", res)
+        atomic_write_text(out / "compare.md", markdown(res))
+        plot(res, out / "compare.png")
+    print(f"wrote {out / 'compare.md'}, compare.json, compare.png ({res['meta']['wall_s'] / 60:.1f} min)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

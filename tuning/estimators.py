@@ -1,0 +1,221 @@
+"""Gradient estimators of the tuning objective, selected by ``[optimizer] estimator``.
+
+Every estimator returns an estimate of the gradient in ``z`` of the batch objective
+``L(z) = aggregate_i l_i(z)`` (``l_i`` the per-scenario loss after the transform), or of its
+Gaussian-smoothed version ``L_sigma(z) = aggregate_i E_eps[l_i(z + sigma eps)]``:
+
+* ``pathwise``: ``jax.grad`` (or forward mode) of ``L`` itself: exact, but through a chattering,
+  contact-losing or limit-cycling loop locally exact and globally misleading (docs/tuning.md).
+  With the legacy ``smoothing_start/end`` > 0 each scenario runs at one Gaussian offset.
+* ``smoothing``: randomised smoothing with ``K = samples`` offsets per scenario: the mean of the
+  pathwise gradients at ``z + sigma eps_ik`` (first-order estimate of ``grad L_sigma``).
+* ``zero_order``: ``K`` antithetic Gaussian pairs per scenario,
+  ``(l_i(z + sigma eps) - l_i(z - sigma eps)) / (2 sigma) eps``: forward runs only.
+* ``alpha_order``: the alpha-order estimator of Suh, Simchowitz, Zhang and Tedrake (ICML 2022, "Do
+  differentiable simulators give better policy gradients?"). Per scenario, the first-order estimate
+  ``g1`` (pathwise gradients at both points of each antithetic pair, averaged per pair) and the
+  zero-order one ``g0`` (from the same runs' values) are blended as
+  ``alpha g1 + (1 - alpha) g0`` with ``alpha = V0 / (V0 + V1)``, ``V`` the empirical variance of each
+  mean (trace of the sample covariance over the ``K`` pairs, divided by ``K``): the minimum-variance
+  blend of two unbiased estimates. Robustness check (their Sec. 4.3): the blend moves the estimate
+  ``alpha |g1 - g0|`` away from the unbiased zero-order one; when that exceeds the confidence
+  interval, the first-order estimate is taken to be
+  biased (a discontinuity or stiff contact between the samples) and ``alpha = 0``. Here the
+  threshold is ``alpha_conf`` standard errors of the difference, ``alpha_conf sqrt(V0 + V1)``, and the
+  per-scenario variances (from only 2-4 pairs) are shrunk toward the batch mean (:data:`SHRINK_PAIRS`):
+  with raw 2-pair variances the blend was biased by 4 standard errors on a smooth quadratic
+  (the weights then correlate with the estimates), with the shrinkage and ``alpha_conf = 3`` by < 2.5.
+* ``trimmed``: ``smoothing``'s per-scenario estimates, with the scenarios whose gradient norm
+  exceeds ``trim_factor`` x the batch median left out of the step (their weight is spread over the
+  others; the loss still counts them): variance control against the few oscillating loops whose
+  pathwise derivative is 1e2-1e4 x the others' and of the wrong sign.
+
+Cost in simulations (scenario runs) per scenario and step: :func:`runs_per_scenario`; the cost in
+forward-run equivalents is measured by ``python -m tuning.compare`` (one step's time over one forward
+batch's).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from jaxforce.batch import vmap_runs
+
+from .config import OptimizerConfig
+from .objective import Objective, Scenarios, _shift, smoothing_offsets, value_and_grad
+
+PER_SCENARIO = ("alpha_order", "zero_order", "trimmed")
+
+
+def runs_per_scenario(cfg: OptimizerConfig) -> int:
+    """Scenario runs one gradient estimate costs per scenario (the guard costs the same again)."""
+    if cfg.estimator == "pathwise":
+        return 1
+    if cfg.estimator in ("smoothing", "trimmed"):
+        return int(cfg.samples)
+    return 2 * int(cfg.samples)  # antithetic pairs
+
+
+def offsets(cfg: OptimizerConfig, key, z: dict, n: int, sigma: float) -> dict | None:
+    """The Gaussian offsets of one step: ``None`` (plain pathwise), ``(n, ...)`` (legacy one-sample
+    smoothing of ``pathwise``) or ``(n, K, ...)`` for the sampling estimators. The draws for ``K = 1``
+    are those of the legacy smoothing (the same key and shapes)."""
+    if not cfg.smooth:
+        return None
+    if cfg.estimator == "pathwise":
+        return smoothing_offsets(key, z, n, sigma)
+    K = int(cfg.samples)
+    flat = smoothing_offsets(key, z, n * K, sigma)
+    return {k: v.reshape((n, K) + v.shape[1:]) for k, v in flat.items()}
+
+
+def _repeat(sc: Scenarios, K: int) -> Scenarios:
+    return jax.tree_util.tree_map(lambda a: jnp.repeat(jnp.asarray(a), K, axis=0), sc)
+
+
+def _flat(dz: dict) -> dict:
+    return {k: v.reshape((-1,) + v.shape[2:]) for k, v in dz.items()}
+
+
+def _neg(dz: dict) -> dict:
+    return {k: -v for k, v in dz.items()}
+
+
+def _runs_values(obj: Objective, z: dict, sc: Scenarios, boundary, dz: dict):
+    """Per-run loss ``l(z + dz_r)`` over ``n K`` flattened runs, shape ``(n, K)``, and the metrics."""
+    n, K = sc.size, next(iter(dz.values())).shape[1]
+
+    def one(d, s):
+        per = obj.one(obj.params_at(_shift(z, d), boundary), s)
+        return obj.scenario_loss(per.J), per
+
+    f, per = vmap_runs(one)(_flat(dz), _repeat(sc, K))
+    return f.reshape(n, K), per
+
+
+def _runs_grads(obj: Objective, z: dict, sc: Scenarios, boundary, dz: dict, forward: bool):
+    """Per-run loss and pathwise gradient in ``z`` at ``z + dz_r``: ``(n, K)``, leaves ``(n, K, ...)``."""
+    n, K = sc.size, next(iter(dz.values())).shape[1]
+
+    def one(d, s):
+        def f(zz):
+            per = obj.one(obj.params_at(_shift(zz, d), boundary), s)
+            return obj.scenario_loss(per.J), per
+
+        return value_and_grad(f, forward)(z)
+
+    (f, per), g = vmap_runs(one)(_flat(dz), _repeat(sc, K))
+    return f.reshape(n, K), per, {k: v.reshape((n, K) + v.shape[1:]) for k, v in g.items()}
+
+
+def _sq_norm(tree: dict, lead: int) -> Any:
+    """Squared norm of each of the leading ``lead`` axes' entries of a dict of arrays."""
+    return sum(jnp.sum(jnp.square(v).reshape(v.shape[:lead] + (-1,)), axis=-1) for v in tree.values())
+
+
+def _combine(obj: Objective, F, G: dict, clip, keep=None):
+    """``sum_i w_i G_i`` with ``w = d aggregate / d F``; optional per-scenario clip and a keep mask."""
+    loss, w = jax.value_and_grad(obj.aggregate)(F)
+    norms = jnp.sqrt(_sq_norm(G, 1))
+    safe = jnp.where(norms > 0, norms, 1.0)
+    scale = jnp.where((clip > 0) & (norms > clip), clip / safe, 1.0)
+    w = w * scale
+    if keep is not None:
+        wk = w * keep
+        w = wk * (jnp.sum(w) / jnp.where(jnp.sum(wk) != 0, jnp.sum(wk), 1.0))
+    return loss, {k: jnp.tensordot(w, v, axes=1) for k, v in G.items()}
+
+
+# Per-scenario variances from K = 2-4 pairs are too noisy to weigh with (a variance estimated near 0
+# makes alpha 0 or 1 by chance); they are shrunk toward the batch mean with the weight of this many pairs.
+SHRINK_PAIRS = 4
+
+
+def _shrink(V, K: int):
+    w = (K - 1) / (K - 1 + SHRINK_PAIRS)
+    return w * V + (1 - w) * jnp.mean(V)
+
+
+def estimate(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, boundary, dz: dict | None, sigma,
+             forward: bool) -> tuple[Any, Any, dict, dict]:
+    """``(batch loss, per-run metrics, gradient estimate, info)`` of estimator ``cfg.estimator`` at ``z``.
+
+    The batch loss is the aggregate of each scenario's mean over its runs (the estimate of the smoothed
+    objective). ``info`` holds diagnostics (``alpha_order``: mean first-order weight, fallback fraction;
+    ``trimmed``: fraction of scenarios left out), each a scalar array (0 where not applicable).
+    """
+    e, clip = cfg.estimator, cfg.scenario_clip
+    zero = jnp.zeros((), jnp.result_type(float))
+    info = {"alpha": zero, "fallback": zero, "trimmed": zero}
+    if e == "pathwise" or (e == "smoothing" and clip <= 0):
+        if clip > 0:
+            loss, per, g = obj.loss_and_grad(z, sc, boundary, clip, dz, forward)
+            return loss, per, g, info
+        if e == "pathwise":
+            (loss, per), g = value_and_grad(lambda z_: obj.loss(z_, sc, boundary, dz), forward)(z)
+            return loss, per, g, info
+
+        def smoothed(z_):
+            f, per = _runs_values(obj, z_, sc, boundary, dz)
+            return obj.aggregate(jnp.mean(f, axis=1)), per
+
+        (loss, per), g = value_and_grad(smoothed, forward)(z)
+        return loss, per, g, info
+    if e in ("smoothing", "trimmed"):
+        f, per, g = _runs_grads(obj, z, sc, boundary, dz, forward)
+        F = jnp.mean(f, axis=1)
+        G = {k: jnp.mean(v, axis=1) for k, v in g.items()}
+        keep = None
+        if e == "trimmed":
+            norms = jnp.sqrt(_sq_norm(G, 1))
+            keep = (norms <= cfg.trim_factor * jnp.median(norms)).astype(F.dtype)
+            info["trimmed"] = 1.0 - jnp.mean(keep)
+        loss, gg = _combine(obj, F, G, clip, keep)
+        return loss, per, gg, info
+    K = next(iter(dz.values())).shape[1]
+    sig2 = jnp.square(sigma)
+    if e == "zero_order":
+        fp, per = _runs_values(obj, z, sc, boundary, dz)
+        fm, _ = _runs_values(obj, z, sc, boundary, _neg(dz))
+        q = {k: ((fp - fm) / (2 * sig2)).reshape(fp.shape + (1,) * (v.ndim - 2)) * v for k, v in dz.items()}
+        G = {k: jnp.mean(v, axis=1) for k, v in q.items()}
+        loss, gg = _combine(obj, 0.5 * jnp.mean(fp + fm, axis=1), G, clip)
+        return loss, per, gg, info
+    # alpha_order
+    fp, per, gp = _runs_grads(obj, z, sc, boundary, dz, forward)
+    fm, _, gm = _runs_grads(obj, z, sc, boundary, _neg(dz), forward)
+    p = {k: 0.5 * (gp[k] + gm[k]) for k in gp}  # first order, one sample per pair
+    q = {k: ((fp - fm) / (2 * sig2)).reshape(fp.shape + (1,) * (v.ndim - 2)) * v for k, v in dz.items()}
+    g1 = {k: jnp.mean(v, axis=1) for k, v in p.items()}
+    g0 = {k: jnp.mean(v, axis=1) for k, v in q.items()}
+    var = lambda t, m: sum(jnp.sum(jnp.square(t[k] - m[k][:, None]).reshape(t[k].shape[:2] + (-1,)), axis=-1)
+                           for k in t).sum(axis=1) / (K - 1) / K  # (n,): trace of the mean's covariance
+    V1, V0 = _shrink(var(p, g1), K), _shrink(var(q, g0), K)
+    tot = V0 + V1
+    a_star = jnp.where(tot > 0, V0 / jnp.where(tot > 0, tot, 1.0), 1.0)
+    bias = jnp.sqrt(sum(jnp.sum(jnp.square(g1[k] - g0[k]).reshape(g1[k].shape[0], -1), axis=-1) for k in g1))
+    ok = a_star * bias <= cfg.alpha_conf * jnp.sqrt(V0 + V1)
+    alpha = jnp.where(ok, a_star, 0.0)
+    ok_f = jnp.isfinite(alpha)
+    alpha = jnp.where(ok_f, alpha, 0.0)
+    G = {k: alpha.reshape((-1,) + (1,) * (g1[k].ndim - 1)) * g1[k]
+         + (1 - alpha).reshape((-1,) + (1,) * (g1[k].ndim - 1)) * g0[k] for k in g1}
+    info["alpha"] = jnp.mean(alpha)
+    info["fallback"] = jnp.mean((~ok).astype(alpha.dtype))
+    loss, gg = _combine(obj, 0.5 * jnp.mean(fp + fm, axis=1), G, clip)
+    return loss, per, gg, info
+
+
+def candidate_loss(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, boundary, dz: dict | None):
+    """The batch loss at ``z`` on the same scenarios, noise and offsets as the estimate (the guard)."""
+    e = cfg.estimator
+    if e == "pathwise":
+        return obj.loss(z, sc, boundary, dz)[0]
+    fp, _ = _runs_values(obj, z, sc, boundary, dz)
+    if e in ("smoothing", "trimmed"):
+        return obj.aggregate(jnp.mean(fp, axis=1))
+    fm, _ = _runs_values(obj, z, sc, boundary, _neg(dz))
+    return obj.aggregate(0.5 * jnp.mean(fp + fm, axis=1))
