@@ -40,7 +40,12 @@ def _eval(jf, ctrl, make, values, seeds=3, duration=5.0):
             m = jf.metrics(r)
             return m.rmse, m.maxae, m.nn_share, r.status.code
 
-        res = jax.vmap(lambda v: jax.vmap(lambda k: one(v, k))(keys))(vals)
+        from jaxforce.batch import vmap_runs
+
+        # one flat run axis of values x seeds through the one batch runner
+        vv, kk = jnp.repeat(vals, seeds, axis=0), jnp.tile(keys, (len(vals), 1))
+        res = jax.jit(vmap_runs(one))(vv, kk)
+        res = [np.asarray(a).reshape(len(vals), seeds) for a in res]
         out[f] = {
             "rmse": np.asarray(res[0]).mean(axis=-1),
             "maxae": np.asarray(res[1]).mean(axis=-1),

@@ -347,8 +347,21 @@ def claims(out: Path) -> dict:
 # --------------------------------------------------------------------------- REPORT.md
 
 
-def write_report(out: Path, run_info: dict | None = None) -> Path:
-    """Write ``claims.json`` and ``REPORT.md`` from the parts' JSON files in ``out``."""
+def _embeddable(files: list[str]) -> dict[str, str]:
+    """Figure stem -> the file to embed in Markdown (the PNG where there is one, else the first format)."""
+    out: dict[str, str] = {}
+    for f in files:
+        stem = Path(f).stem
+        if stem not in out or Path(f).suffix == ".png":
+            out[stem] = f
+    return out
+
+
+def write_report(out: Path, run_info: dict | None = None, extra: str = "") -> Path:
+    """Write ``claims.json`` and ``REPORT.md`` from the parts' JSON files in ``out``.
+
+    ``extra``: Markdown inserted after the claims (the tuned comparison of :mod:`experiments.fair`).
+    """
     out = Path(out)
     load = lambda p: json.loads((out / f"{p}.json").read_text())  # noqa: E731
     t1, t2, eff, rob, figs = (load(p) for p in ("table1", "table2", "effort", "robustness", "figures"))
@@ -356,6 +369,8 @@ def write_report(out: Path, run_info: dict | None = None) -> Path:
     jaxforce.io.write_json(out / "claims.json", cl)
     cfg = t1["config"]
     info = run_info or {}
+    fig = _embeddable(figs["files"])
+    emb = lambda stem: f"![{stem}]({fig[stem]})\n" if stem in fig else ""  # noqa: E731
     parts_time = {p: load(p).get("elapsed_s", float("nan")) for p in ("table1", "table2", "effort", "robustness",
                                                                         "figures")}
     L = []
@@ -366,21 +381,26 @@ def write_report(out: Path, run_info: dict | None = None) -> Path:
              + ", ".join(f"{d:g} s at {float(f):g} Hz" for f, d in cfg["durations_s"].items())
              + f", {len(cfg['seeds'])} noise seeds (the same seeds for every controller), dtype {cfg['dtype']}. "
              "Values are mean ± std over the seeds; the paper's are single hardware runs. Differences within the "
-             "seed spread (|difference of means| <= sqrt(std_a^2 + std_b^2)) count as ties.\n")
+             "seed spread (|difference of means| <= sqrt(std_a^2 + std_b^2)) count as ties. Gain sets: "
+             f"{cfg.get('label', 'defaults')}.\n")
     if cfg.get("param_files"):
         L.append("Parameter files: " + ", ".join(f"{k}: `{v}`" for k, v in cfg["param_files"].items()) + "\n")
     if info:
         done = [p for p, s in info.get("parts", {}).items() if s == "done"]
         skipped = [p for p, s in info.get("parts", {}).items() if s == "skipped"]
+        redone = [p for p, s in info.get("parts", {}).items() if s == "recomputed"]
+        forced = [p for p, s in info.get("parts", {}).items() if s == "forced"]
         load = info.get("loadavg_start")
         L.append(f"**Run time:** {info.get('elapsed_s', float('nan')):.1f} s wall, "
                  f"{info.get('cpu_s', float('nan')):.1f} s CPU, on {info.get('cores')} cores"
                  + (f" (1-minute load average {load:.1f} at the start: the machine was shared)" if load and load > 1.5
                     else "")
-                 + f", for this invocation (parts computed: {', '.join(done) or 'none'}"
-                 + (f"; skipped as already present: {', '.join(skipped)}" if skipped else "")
+                 + f", for this invocation (parts computed from scratch: {', '.join(done) or 'none'}"
+                 + (f"; reused, made by the same config: {', '.join(skipped)}" if skipped else "")
+                 + (f"; computed again over another config's files: {', '.join(redone)}" if redone else "")
+                 + (f"; computed again (--force): {', '.join(forced)}" if forced else "")
                  + f"), of which {info.get('sim_seconds', float('nan')):.1f} s simulation (compilation included). "
-                 "Per part: " + ", ".join(f"{p} {t:.1f} s" for p, t in parts_time.items()) + ".\n")
+                 "Per part, when it was computed: " + ", ".join(f"{p} {t:.1f} s" for p, t in parts_time.items()) + ".\n")
     L.append("## The paper's claims\n")
     L.append("| # | claim | in simulation | deciding numbers |")
     L.append("|---|---|---|---|")
@@ -393,10 +413,12 @@ def write_report(out: Path, run_info: dict | None = None) -> Path:
         for k, v in reasons:
             L.append(f"- Claim {k}: {v['likely_reason']}")
         L.append("")
+    if extra:
+        L.append(extra)
     L.append("## Table I analogue (single-layer membrane)\n")
     L.append(table1_markdown(t1) + "\n")
-    L.append("![errors](figures/errors_all.png)\n")
-    L.append("![boxplots](figures/boxplot_errors.png)\n")
+    L.append(emb("errors_all"))
+    L.append(emb("boxplot_errors"))
     L.append("## Table II analogue (proposed controller, single- vs two-layer membrane)\n")
     L.append(table2_markdown(t2) + "\n")
     L.append("## Control effort (proposed controller, first "
@@ -406,14 +428,17 @@ def write_report(out: Path, run_info: dict | None = None) -> Path:
     L.append("## Every controller on the two-layer membrane and in the harsh world\n")
     L.append(robustness_changes_markdown(rob) + "\n")
     L.append(robustness_markdown(rob))
-    L.append("![rmse](figures/rmse_conditions.png)\n")
+    L.append(emb("rmse_conditions"))
     L.append("## Figures\n")
-    for f in figs["files"]:
-        L.append(f"![{Path(f).stem}]({f})\n")
+    for stem in fig:
+        L.append(emb(stem))
+    others = [f for f in figs["files"] if f not in fig.values()]
+    if others:
+        L.append("Also written: " + ", ".join(f"`{f}`" for f in others) + ".\n")
     L.append("## Files\n")
     L.append("`table1.*`, `table2.*`, `effort.*`, `robustness.*` (JSON: every number including each seed's "
              "value; CSV; Markdown), `runs.csv` (every run's RMSE/MAE/MaxAE), `claims.json`, `figures/`, "
-             "`manifest.json` (config, seeds, versions).\n")
+             "`manifest.json` (config, seeds, versions, each part's config fingerprint).\n")
     path = out / "REPORT.md"
     jaxforce.io.atomic_write_text(path, "\n".join(L))
     return path

@@ -84,7 +84,8 @@ def _worker(what: str) -> dict:
 def _run_in(tree: Path, what: str) -> float:
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     env["PYTHONPATH"] = str(tree)
-    proc = subprocess.run([sys.executable, "-m", "experiments.bench.ab", "--worker", what], cwd=tree, env=env,
+    # This file runs as a script with the tree first on the path, so the worker imports that tree's jaxforce.
+    proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--worker", what], cwd=tree, env=env,
                           capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"worker {what} in {tree} failed:\n{proc.stderr[-3000:]}")
@@ -100,6 +101,9 @@ def main(argv=None) -> int:
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.worker:
+        import jaxforce
+
+        assert Path(jaxforce.__file__).resolve().is_relative_to(Path.cwd().resolve()), jaxforce.__file__
         print(json.dumps(_worker(a.worker)))
         return 0
     if not a.baseline:

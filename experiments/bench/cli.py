@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from jaxforce.sweep.legacy import CPU_MAP_BATCH
+from jaxforce.batch import CPU_GROUP
 
 from .report import run_benchmark
 
@@ -31,9 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                            "vector_width"),
         help="groups to leave out",
     )
-    parser.add_argument("--chunk", type=int, default=CPU_MAP_BATCH,
-                        help=f"runs per chunk in the lax.map batched variant (default {CPU_MAP_BATCH}: the sweep "
-                             "runner's group size, jaxforce.sweep.legacy.CPU_MAP_BATCH)")
+    parser.add_argument("--chunk", type=int, default=CPU_GROUP,
+                        help=f"runs per group in the grouped batched variant (default {CPU_GROUP}: the batch "
+                             "runner's group size, jaxforce.batch.CPU_GROUP)")
     parser.add_argument("--name", default="bench", help="basename of the output files")
 
 

@@ -189,22 +189,20 @@ def group_single(cfg: dict) -> dict:
 
 
 def _batched_fn(jax, jf, ctrl, params, world, ref, n_steps: int, sharded: bool, chunk: int = 0):
-    """``f(kappa (N,), noise (N, n_steps)) -> sum_e2 (N,)``, jitted, vmapped over runs.
+    """``f(kappa (N,), noise (N, n_steps)) -> sum_e2 (N,)``, jitted, batched by the one batch runner.
 
-    ``chunk > 0``: ``lax.map`` over chunks of ``chunk`` runs, each chunk vmapped
-    (small per-op arrays that stay in cache).
+    ``chunk > 0``: ``jaxforce.batch.vmap_runs(..., group=chunk)``, ``lax.map``
+    over vmapped groups (with the layout hints, as sweeps run); 0: one plain vmap.
     """
+    from jaxforce.batch import vmap_runs
+
     opts = jf.SimOptions(record=False)
 
     def one(kappa, noise):
         p = params.replace(rbf=params.rbf.replace(kappa=kappa))
         return jf.simulate(ctrl, p, world, ref, noise=noise, n_steps=n_steps, options=opts).acc.sum_e2
 
-    if chunk:
-        def f(kappa, noise):
-            return jax.lax.map(lambda a: one(*a), (kappa, noise), batch_size=chunk)
-    else:
-        f = jax.vmap(one)
+    f = vmap_runs(one, group=chunk)
     if not sharded:
         return jax.jit(f), None
     from jax.sharding import Mesh, NamedSharding, PartitionSpec as P

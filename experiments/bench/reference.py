@@ -1,6 +1,6 @@
 """An independent compiled reference of the default closed loop (numba).
 
-The loop below is written from the spec (``shared/spec/model.md``) and the
+The loop below is written from the spec (``docs/model.md``) and the
 paper's equations, not from jaxforce's code: plant (eq. 1) with Stribeck
 friction and Bouc-Wen hysteresis, fixed-step RK4 with ``substeps`` steps per
 sample; drive ``q(u)`` (saturation, dead zone, DAC); Hunt-Crossley contact

@@ -23,6 +23,8 @@ SUBCOMMANDS = {
     "experiment": ("experiments.cli", "reproduce the paper's experiments (Tables I-II, effort, Figs. 6-13)"),
     "tune": ("tuning.cli", "tune controller gains by gradient descent through the simulator"),
     "sweep": ("jaxforce.cli.sweep", "batch robustness sweep over world and controller parameters"),
+    "map": ("tuning.tissue.cli", "oracle map: tune every tissue point's own gains, compare with the robust set and the defaults"),
+    "box": ("tuning.tissue.box_cli", "tissue-box pass rates of the defaults and the robust box sets"),
     "bench": ("experiments.bench.cli", "benchmark jaxforce against a compiled reference implementation"),
 }
 

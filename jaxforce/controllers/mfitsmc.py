@@ -159,7 +159,7 @@ class MFITSMC:
         gb, gm = _concrete(p.g_bar), _concrete(p.g_max)
         if gb is None or gm is None:
             return
-        f = np.asarray(tde_factor(gb, gm))
+        f = np.abs(1.0 - np.asarray(gm, float) / np.asarray(gb, float))  # tde_factor in NumPy: works inside a jit trace
         if np.any(f >= 1.0):
             bad = float(np.ravel(gb * np.ones_like(f))[np.argmax(np.ravel(f))])
             raise ParameterError(

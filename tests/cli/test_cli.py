@@ -126,11 +126,8 @@ def test_version_and_help(capsys):
     assert "export" in text and "``" not in text
 
 
-EXPERIMENT_HELP = pytest.mark.xfail(strict=True, reason="experiments/cli.py: --dtype has no help text")
-
-
 @pytest.mark.parametrize("cmd", ["simulate", "export", "sweep", "tune",
-                                 pytest.param("experiment", marks=EXPERIMENT_HELP)])
+                                 "experiment"])
 def test_every_option_has_help(cmd):
     from jaxforce.cli.main import _parser
 

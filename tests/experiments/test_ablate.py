@@ -1,6 +1,5 @@
-"""The batched-run ablation (experiments/bench/ablate.py): runs end to end, and the previous
-formulations (RBF small reductions, plant state as three arrays, XLA's float64 log) give the same
-results as the current ones."""
+"""The batched-run ablation (experiments/bench/ablate.py): explicit options only, each variant a program of
+its own, the same-model variants giving the base's sums."""
 
 from __future__ import annotations
 
@@ -9,53 +8,48 @@ import json
 from experiments.bench import ablate
 
 
-def test_ablation_tiny_and_rbf_formulations_agree(tmp_path):
-    variants = ("base", *ablate.SAME_MODEL, "no_friction")
-    res = ablate.run(n=8, steps=200, repeats=1, swept_nu=True, variants=variants)
+def test_variants_are_distinct_programs_and_same_model_ones_agree(tmp_path):
+    variants = ("base", "hints_off", "one_vmap", "nu_swept", "substeps_5", "float32")
+    res = ablate.run(n=8, steps=300, repeats=1, base=ablate.Options(group=4), variants=variants)  # 0.3 s: in contact
     rows = {r["variant"]: r for r in res["rows"]}
-    assert set(rows) == set(variants)
-    assert rows["base"]["share_of_base"] == 1.0
-    for v in ablate.SAME_MODEL:
+    assert set(rows) == set(variants) and rows["base"]["share_of_base"] == 1.0
+    # a variant that silently ran another variant's program would share its fingerprint
+    programs = [r["program"] for r in res["rows"]]
+    assert len(set(programs)) == len(programs), programs
+    for v in ("hints_off", "one_vmap"):  # same model: the hints and the grouping change layouts, not values
         assert rows[v]["max_rel_diff_sum_e2_vs_base"] <= 1e-12, v
-    # the swept nu takes the general power, so the log variant is a different computation
-    assert rows["library_log"]["max_rel_diff_sum_e2_vs_base"] > 0.0
-    # removing the friction changes the loop (once the tool moves): the check would see a wrong formulation
-    assert rows["no_friction"]["max_rel_diff_sum_e2_vs_base"] > 1e-6
+        assert rows[v]["same_process_as_base"]
+    for v in ("nu_swept", "substeps_5"):  # other models: their sums must differ, or the option did not arrive
+        assert rows[v]["max_rel_diff_sum_e2_vs_base"] > 1e-9, v
+    f32 = rows["float32"]
+    assert f32["dtype"] == "float32" and not f32["same_process_as_base"]
+    # float32 draws its own noise samples (and rounds differently): its sums differ, but stay finite
+    assert 0.0 < f32["max_rel_diff_sum_e2_vs_base"] < 1.0
+    assert rows["base"]["group"] == 4 and rows["one_vmap"]["group"] == 0
     md = ablate.markdown(res)
-    assert "previous RBF formulation" in md and md.count("\n| ") == len(variants) + 1
-    assert all(r["cores_used"] > 0 for r in res["rows"])
+    assert md.count("\n| ") == len(variants) + 1 and "float32 (own process)" in md
 
 
-def test_ablation_cli_writes_json(tmp_path):
-    assert ablate.main(["--n", "4", "--steps", "10", "--repeats", "1", "--variants", "base", "substeps_5",
-                        "--out", str(tmp_path)]) == 0
-    res = json.loads((tmp_path / "ablate.json").read_text())
-    assert [r["variant"] for r in res["rows"]] == ["base", "substeps_5"]
-    assert (tmp_path / "ablate.md").exists()
+def test_variant_equal_to_base_is_not_measured_twice():
+    jobs = ablate.resolve(("base", "nu_fixed", "nu_swept"), ablate.Options())
+    assert list(jobs) == ["base", "nu_swept"]  # nu_fixed on a fixed-nu base is the base itself
+    jobs = ablate.resolve(("nu_fixed",), ablate.Options(swept_nu=True))
+    assert jobs["nu_fixed"].swept_nu is False
 
 
-def test_ablation_grouped_structure(tmp_path):
-    # --map-batch: lax.map over vmapped groups (the sweep runner's CPU structure), its own output files
-    assert ablate.main(["--n", "8", "--steps", "10", "--repeats", "1", "--variants", "base", "contact_recomputed",
-                        "--map-batch", "4", "--out", str(tmp_path)]) == 0
-    res = json.loads((tmp_path / "ablate_groups_4.json").read_text())
-    assert res["map_batch"] == 4 and [r["variant"] for r in res["rows"]] == ["base", "contact_recomputed"]
-    assert res["rows"][1]["max_rel_diff_sum_e2_vs_base"] <= 1e-12
-    assert "groups of 4" in (tmp_path / "ablate_groups_4.md").read_text()
+def test_process_wide_settings_get_their_own_worker_flags(tmp_path):
+    assert ablate.main(["--n", "4", "--steps", "5", "--repeats", "1", "--group", "2", "--variants", "base",
+                        "vector_width_256", "--out", str(tmp_path)]) == 0
+    res = json.loads((tmp_path / "ablate_groups_2.json").read_text())
+    rows = {r["variant"]: r for r in res["rows"]}
+    assert "--xla_cpu_prefer_vector_width=256" in rows["vector_width_256"]["xla_flags"]
+    assert rows["vector_width_256"]["process"] != rows["base"]["process"]
+    assert rows["vector_width_256"]["program"] != rows["base"]["program"]
+    assert rows["vector_width_256"]["max_rel_diff_sum_e2_vs_base"] <= 1e-12
+    assert (tmp_path / "ablate_groups_2.md").exists()
 
 
-def test_ablation_group_size_ab_with_every_metric(tmp_path):
-    # several --map-batch sizes: every variant with each, in one process; --all-metrics returns what a sweep point does
-    import jax
-
-    try:  # --dtype float32 turns x64 off for the process; the rest of the suite runs in float64
-        assert ablate.main(["--n", "8", "--steps", "10", "--repeats", "1", "--variants", "base", "--map-batch", "0",
-                            "4", "--all-metrics", "--dtype", "float32", "--out", str(tmp_path)]) == 0
-    finally:
-        jax.config.update("jax_enable_x64", True)
-    res = json.loads((tmp_path / "ablate_groups_0_4_all_metrics_float32.json").read_text())
-    assert res["map_batch"] == [0, 4] and res["all_metrics"] and res["dtype"] == "float32"
-    assert [r["variant"] for r in res["rows"]] == ["base@0", "base@4"]
-    assert res["rows"][1]["max_rel_diff_sum_e2_vs_base"] <= 1e-6  # float32: grouped and vmapped agree to rounding
-    md = (tmp_path / "ablate_groups_0_4_all_metrics_float32.md").read_text()
-    assert "group sizes 0 / 4" in md and ", one vmap |" in md and ", groups of 4 |" in md
+def test_bad_option_one_line_exit_2(capsys):
+    assert ablate.main(["--n", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["ablate: error: --n = 0 is outside the allowed range: >= 1"]

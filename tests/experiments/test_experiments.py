@@ -2,12 +2,15 @@
 
 import argparse
 import json
+import shutil
 
+import jax
+import numpy as np
 import pytest
 
 import jaxforce as jf
 import jaxforce.io
-from experiments import cli, paper, report, runner, stats
+from experiments import cli, figures, paper, report, runner, stats
 
 SHORT = dict(seeds=2, duration_scale=0.05)  # 0.5 s at 0.2 Hz, 0.25 s at 0.5 and 1 Hz
 
@@ -15,7 +18,7 @@ SHORT = dict(seeds=2, duration_scale=0.05)  # 0.5 s at 0.2 Hz, 0.25 s at 0.5 and
 @pytest.fixture(scope="module")
 def short_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("exp")
-    cfg = runner.Config(out=out, **SHORT)
+    cfg = runner.Config(out=out, formats=("png", "svg"), **SHORT)
     first = runner.run(cfg, "table1", progress=False)  # an "interrupted" run that only finished table1
     second = runner.run(cfg, "all", progress=False)
     return out, first, second
@@ -44,21 +47,58 @@ def test_every_table_file(short_run):
                 s = t1["sim"][n][str(f)][m]
                 assert len(s["values"]) == 2 and 0.0 < s["mean"] < 0.05
                 assert t1["paper"][n][str(f)][m] == paper.TABLE1[n][f][m]
+            # the peak comes from one place: jaxforce.Metrics' maxae_pct
+            s = t1["sim"][n][str(f)]
+            np.testing.assert_allclose(s["maxae_pct"]["values"], 100 * np.array(s["maxae"]["values"]) / 0.2)
     rows = (out / "runs.csv").read_text().strip().splitlines()
     assert len(rows) == 1 + 3 * 4 * 3 * 2  # conditions x controllers x freqs x seeds
     man = json.loads((out / "manifest.json").read_text())
     assert man["config"]["seeds"] == [0, 1] and "jax" in man["versions"]
+    assert man["fingerprints"]["table1"] == t1["fingerprint"]
 
 
-def test_every_figure(short_run):
+def test_table_equals_single_runs_over_their_own_duration(short_run):
+    """Each frequency's accumulators cover exactly its own duration: a batched entry equals one plain run."""
+    out, _, _ = short_run
+    t1 = json.loads((out / "table1.json").read_text())
+    ctrl = jf.controller("proposed")
+    for f, seed in ((0.5, 1), (0.2, 0)):
+        dur = paper.DURATIONS[f] * SHORT["duration_scale"]
+        res = jf.simulate(ctrl, ctrl.default_params(), jf.world(), jf.sinusoid(f), jax.random.PRNGKey(seed),
+                          duration=dur, options=jf.SimOptions(record=False, effort_window=0.25))
+        m = jf.metrics(res)
+        for k in ("rmse", "mae", "maxae"):
+            np.testing.assert_allclose(t1["sim"]["proposed"][str(f)][k]["values"][seed], float(getattr(m, k)),
+                                       rtol=1e-9, err_msg=f"{k} {f} Hz")
+
+
+def test_every_figure_in_every_format(short_run):
     out, _, _ = short_run
     files = json.loads((out / "figures.json").read_text())["files"]
-    assert len(files) == 3 + 3 + 5
+    assert len(files) == 2 * (3 + 3 + 5)
     rep = (out / "REPORT.md").read_text()
     for f in files:
         data = (out / f).read_bytes()
-        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) < 400_000, f
-        assert f"]({f})" in rep
+        if f.endswith(".png"):
+            assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) < 400_000, f
+            assert f"]({f})" in rep
+        else:
+            assert f.endswith(".svg") and b"<svg" in data[:2000], f
+    assert "tracking_proposed_0.2Hz.png" in " ".join(files)  # the frequency's ".2Hz" is not taken for a suffix
+
+
+def test_figure_style_and_draw_order():
+    keys = [(s["color"], s["linestyle"], s["marker"]) for s in (figures.style(n) for n in paper.CONTROLLERS)]
+    for i in range(3):  # colour, line style and marker each distinct per controller
+        assert len({k[i] for k in keys}) == len(paper.CONTROLLERS)
+    t = np.linspace(0, 1, 50)
+
+    def rs(err):
+        return runner.RunSet({}, np.zeros(1), np.full(1, -1), t, np.zeros_like(t), (-err * np.ones((1, 50))).astype(
+            np.float32))
+
+    runs = {"pid_dob": rs(0.001), "mfitsmc": rs(0.01), "proposed": rs(0.005)}
+    assert figures.draw_order(runs) == ["mfitsmc", "proposed", "pid_dob"]  # the smallest error is drawn last
 
 
 def test_report_has_every_claim_and_paper_number(short_run):
@@ -78,9 +118,91 @@ def test_report_has_every_claim_and_paper_number(short_run):
 
 def test_rerun_skips_everything(short_run):
     out, _, _ = short_run
-    res = runner.run(runner.Config(out=out, **SHORT), "all", progress=False)
+    res = runner.run(runner.Config(out=out, formats=("png", "svg"), **SHORT), "all", progress=False)
     assert set(res["parts"].values()) == {"skipped"}
     assert res["sim_seconds"] == 0.0 and res["report"]
+
+
+def _other_params():
+    p = jf.controller("proposed").default_params()
+    return p.replace(gains=p.gains.replace(mu=1.5 * p.gains.mu))
+
+
+def test_changed_config_recomputes_instead_of_skipping(short_run, tmp_path):
+    """Issue 17: a second run with other params must not keep the first run's numbers under its manifest."""
+    src, _, _ = short_run
+    out = tmp_path / "o"
+    shutil.copytree(src, out)
+    old = json.loads((out / "table2.json").read_text())
+    cfg = runner.Config(out=out, formats=("png", "svg"), params={"proposed": _other_params()}, **SHORT)
+    res = runner.run(cfg, "table2", progress=False)
+    assert res["parts"] == {"table2": "recomputed"}
+    new = json.loads((out / "table2.json").read_text())
+    assert new["single_layer"]["0.5"]["rmse"]["values"] != old["single_layer"]["0.5"]["rmse"]["values"]
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["fingerprints"]["table2"] == new["fingerprint"] != old["fingerprint"]
+    # the other parts are another config's: no report mixes them with this one
+    assert res["report"] is None and not (out / "REPORT.md").exists() and not (out / "claims.json").exists()
+    res = runner.run(cfg, "all", progress=False)
+    assert res["parts"]["table2"] == "skipped"
+    assert all(res["parts"][p] == "recomputed" for p in runner.PARTS if p != "table2")
+    assert res["report"] and "computed again over another config's files" in (out / "REPORT.md").read_text()
+    # figure options enter only the figures' fingerprint
+    res = runner.run(runner.Config(out=out, formats=("png",), dpi=72, params={"proposed": _other_params()}, **SHORT),
+                     "all", progress=False)
+    assert res["parts"] == {**{p: "skipped" for p in runner.PARTS}, "figures": "recomputed"}
+    files = json.loads((out / "figures.json").read_text())["files"]
+    assert all(f.endswith(".png") for f in files) and not list((out / "figures").glob("*.svg"))
+
+
+def _tuned_dir(tmp_path, controllers=paper.CONTROLLERS, summary=True):
+    d = tmp_path / "tissue_box"
+    for n in controllers:
+        p = _other_params() if n == "proposed" else jf.controller(n).default_params()
+        (d / n).mkdir(parents=True)
+        jaxforce.io.save_params(d / n / "best_params.json", n, p)
+    if summary:
+        rates = {n: {"0.5 Hz": 0.25 + 0.1 * i, "1 Hz": 0.125} for i, n in enumerate(controllers)}
+        (d / "summary.json").write_text(json.dumps({"pass_rate": rates}))
+    return d
+
+
+def test_tuned_comparison_plumbing(short_run, tmp_path):
+    src, _, _ = short_run
+    out = tmp_path / "o"
+    shutil.copytree(src, out)
+    d = _tuned_dir(tmp_path)
+    res = runner.run_tuned(runner.Config(out=out, formats=("png", "svg"), **SHORT), d, "all", progress=False)
+    assert set(res["defaults"]["parts"].values()) == {"skipped"}  # the defaults were there already
+    tout = out / "tuned-tissue_box"
+    assert set(res["tuned"]["parts"].values()) == {"done"} and (tout / "REPORT.md").exists()
+    t1 = json.loads((tout / "table1.json").read_text())
+    assert t1["config"]["param_files"]["proposed"] == str(d / "proposed" / "best_params.json")
+    assert t1["config"]["params"]["proposed"]["gains"]["mu"] == _other_params().gains.mu
+    for rep in ((out / "REPORT.md").read_text(), (tout / "REPORT.md").read_text()):
+        assert "## Defaults and tuned gain sets (robust over the tissue box)" in rep
+        assert "| # | claim | defaults | tuned |" in rep
+        assert "| PID+DOB | 25 % | 12 % |" in rep  # pass rates read from summary.json, as percentages
+    comp = json.loads((out / "comparison.json").read_text())
+    assert set(comp["claims"]) == {"defaults", "tuned"} and comp["box_pass_rate"]["pass_rate"]["proposed"]
+    (d / "summary.json").unlink()
+    from experiments import fair
+
+    md = fair.markdown(out, tout, d, None)
+    assert "summary.json` is missing" in md and "jaxforce sweep" in md
+
+
+def test_tuned_set_missing_names_file_and_command(tmp_path):
+    d = _tuned_dir(tmp_path, controllers=("proposed", "wo_smc", "pid_dob"), summary=False)
+    with pytest.raises(jf.ParameterError, match=r"mfitsmc/best_params.json' is missing .*jaxforce tune --config "
+                                                r"tuning/configs/tissue_box_mfitsmc.toml"):
+        runner.run_tuned(runner.Config(out=tmp_path / "o", **SHORT), d, progress=False)
+    assert not (tmp_path / "o").exists()  # refused before anything was written
+    (d / "summary.json").write_text(json.dumps({"pass_rate": {"proposed": {"0.5 Hz": 1.5}}}))
+    from experiments import tuned
+
+    with pytest.raises(jf.ParameterError, match=r"pass_rate\['proposed'\]\['0.5 Hz'\] = 1.5 is outside"):
+        tuned.load_summary(d)
 
 
 def test_unknown_names_raise(tmp_path):
@@ -112,6 +234,25 @@ def test_parameter_file_for_wrong_controller(tmp_path):
         cli.run(_args("table1", "--out", str(tmp_path / "o"), "--params", f"proposed={f}"))
     with pytest.raises(jf.ParameterError, match="this run's controllers"):
         cli.run(_args("table1", "--out", str(tmp_path / "o"), "--params", str(f), "--controllers", "proposed"))
+
+
+@pytest.mark.parametrize("argv, field", [
+    (["--format", "png,gif"], "format = 'png,gif'"),
+    (["--dpi", "0"], "dpi = 0 is outside"),
+    (["--seeds", "0"], "seeds = 0 is outside"),
+    (["--duration-scale", "nan"], "duration_scale = nan is outside"),
+    (["--controllers", ","], "controllers = '' is empty"),
+    (["--tuned-dir", "somewhere"], "--tuned-dir = 'somewhere' was given without --tuned"),
+    (["--tuned", "--params", "x.json"], "--params = ['x.json'] and --tuned were both given"),
+    (["--tuned", "--tuned-dir", "/nonexistent/tb"], "tuned-dir = '/nonexistent/tb' is not a folder"),
+])
+def test_cli_bad_input_one_line_exit_2(tmp_path, capsys, argv, field):
+    from jaxforce.cli import main
+
+    rc = main(["experiment", "all", "--out", str(tmp_path / "o"), "--no-progress", *argv])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and field in err, err
+    assert not (tmp_path / "o").exists()
 
 
 def test_cli_reports_errors_cleanly(tmp_path, capsys):

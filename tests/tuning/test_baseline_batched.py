@@ -78,7 +78,7 @@ def test_budget_below_one_generation_is_an_error(tmp_path, capsys):
     "over, match",
     [
         ({"optimizer": {"estimator": "adjoint"}}, r"optimizer.estimator = 'adjoint'.*allowed: \['pathwise'"),
-        ({"tune": {"params": ["rbf.nope"]}}, r"'rbf.nope' is not a field.*allowed"),
+        ({"tune": {"params": ["rbf.nope"]}}, r"unknown parameter 'rbf.nope'.*allowed"),
         ({"train": {"freqs": []}}, r"train.freqs is empty"),
         ({"heldout": {"membranes": [], "n_sampled": 0}}, r"heldout.membranes is empty and heldout.n_sampled = 0"),
         ({"train": {"seeds": []}}, r"train.seeds is empty"),

@@ -1,0 +1,141 @@
+"""Tests of tuning/tissue: box checks and bad input, the oracle map (tiny designs, short horizons)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import jaxforce
+from jaxforce import ParameterError
+from tuning.tissue import box, mapping, oracle
+
+SHORT = 0.2  # s: a few hundred control steps keep each compile and run short
+
+
+def test_box_is_the_spec_box_with_the_issue_spacing():
+    b = box.tissue_box()
+    assert b["membrane.lam"] == (5e3, 1e5, True)
+    assert b["membrane.a_hc"] == (5.0, 100.0, False)
+    assert b["membrane.nu"] == (1.2, 1.9, False)
+    s = box.BoxSample()
+    assert "--range membrane.a_hc=5:100 " in s.command(["proposed"], {})
+    assert "--lhs 2048" in s.command(["proposed"], {})
+
+
+@pytest.mark.parametrize("ranges, field", [
+    ({"membrane.nu": (1.0, 1.9, False)}, "membrane.nu.lo = 1.0"),
+    ({"membrane.a_hc": (-1.0, 50.0, False)}, "membrane.a_hc.lo = -1.0"),
+    ({"membrane.lam": (5e4, 1e4, True)}, "membrane.lam = 50000.0:10000.0"),
+    ({"plant.m": (0.1, 0.2, False)}, "'plant.m'"),
+])
+def test_box_ranges_outside_the_spec_are_refused(ranges, field):
+    with pytest.raises(ParameterError, match=field.replace(".", r"\.").replace("(", r"\(")):
+        box.check_ranges(ranges)
+
+
+@pytest.mark.parametrize("kw, field", [({"n": 0}, "n = 0"), ({"seed": -1}, "seed = -1"),
+                                       ({"freq": 0.0}, "freq = 0.0"), ({"world": "moon"}, "world = 'moon'")])
+def test_box_sample_bad_input(kw, field):
+    with pytest.raises(ParameterError, match=field):
+        box.BoxSample(**kw).check()
+
+
+def test_cli_bad_input_exit_2_one_line():
+    r = subprocess.run([sys.executable, "-m", "tuning.tissue.cli", "--grid", "0x4", "--out", "/tmp/unused"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "n_lam = 0" in lines[0] and "[1, 4096]" in lines[0]
+
+
+def test_plan_chunks_shrinks_or_refuses():
+    assert oracle.plan_chunks(100, 10, 1e6) == (100, None)
+    chunk, note = oracle.plan_chunks(100, 1000, 25_000)
+    assert chunk == 25 and "chunks of 25" in note
+    with pytest.raises(ParameterError, match="at most 25 points"):
+        oracle.plan_chunks(100, 1000, 25_000, "refuse")
+    with pytest.raises(ParameterError, match="at most 0 points"):
+        oracle.plan_chunks(1, 10**9, 1e3)
+
+
+def test_map_design_memory_refused_before_compiling():
+    d = mapping.MapDesign(kind="grid", n_lam=2, n_a_hc=2, duration=SHORT)
+    with pytest.raises(ParameterError, match="tissue map: 4 points need"):
+        mapping.run_map(d, ("pid_dob",), budget=1, memory_limit=1.0, too_large="refuse")
+
+
+def test_membranes_of_design_sets_gamma():
+    m = oracle.membranes_of_design(("membrane.lam", "membrane.a_hc"), np.array([[1e4, 20.0]]), 1.7)
+    np.testing.assert_allclose(m, [[1e4, 1.5 * 20.0 * 1e4, 1.7]])
+
+
+@pytest.fixture(scope="module")
+def tiny_map():
+    """A 1 x 2 grid, PID+DOB from its defaults, 2 iterations per point, 0.2 s runs."""
+    d = mapping.MapDesign(kind="grid", n_lam=1, n_a_hc=2, duration=SHORT, seed=11)
+    sweep = jaxforce.run_sweep(d.sweep_config(["pid_dob"], {}), None, progress=False)
+    p = jaxforce.plan_sweep(d.sweep_config(["pid_dob"], {}))
+    mem = oracle.membranes_of_design(p.design.names, p.design.values, d.nu)
+    res = oracle.tune_points("pid_dob", mem, 2, d.seed, duration=SHORT, start="")
+    return d, sweep, mem, res
+
+
+def test_oracle_start_equals_the_sweep_on_the_same_run(tiny_map):
+    _, sweep, _, res = tiny_map
+    np.testing.assert_allclose(res.start_maxae, mapping._maxae_of(sweep.table, "pid_dob"), rtol=1e-9)
+
+
+def test_oracle_is_no_worse_than_its_start(tiny_map):
+    """Re-simulate the returned gains on each point's training run: never worse than the start there."""
+    import jax
+
+    from tuning.batched import scenarios_for_membrane
+    from tuning.config import build_reparam, start_params
+    from tuning.objective import ObjectiveConfig, make_objective
+
+    d, _, mem, res = tiny_map
+    cfg = oracle.map_config("pid_dob", iterations=2, freq=d.freq, duration=SHORT, world=d.world,
+                            train_seed=d.seed + 1, start="")
+    ctrl, p0 = start_params(cfg)
+    obj = make_objective(ctrl, build_reparam(cfg), cfg.train, ObjectiveConfig(**oracle.MAP_OBJECTIVE), checkpoint=False)
+    for i, m in enumerate(mem):
+        sc = scenarios_for_membrane(cfg.train, *map(float, m))
+        tuned = float(jax.jit(obj.loss_params)(res.params[i], sc)[0])
+        start = float(jax.jit(obj.loss_params)(p0, sc)[0])
+        assert np.isfinite(tuned) and tuned <= start + 1e-9
+        np.testing.assert_allclose(min(res.train_tuned[i], res.train_start[i]), tuned, rtol=1e-9)
+    assert np.all(np.isfinite(res.maxae)) and res.maxae.shape == (2,)
+
+
+def test_map_files(tiny_map, tmp_path):
+    d, sweep, mem, res = tiny_map
+    rob = mapping._maxae_of(sweep.table, "pid_dob")
+    fake = {"design": {**dataclasses.asdict(d), "columns": {"membrane.lam": mem[:, 0].tolist(),
+                                                             "membrane.a_hc": (mem[:, 1] / 1.5 / mem[:, 0]).tolist()}},
+            "budget_iterations": 2, "sweep_s": 0.0, "notes": [], "robust_params": {}, "robust_set": "best", "commands": {"robust": "x", "default": "y"},
+            "controllers": {"pid_dob": {"oracle": res.maxae.tolist(), "robust": rob.tolist(), "default": rob.tolist(),
+                                        "tune_s": 0.0, "pass_rate": {"oracle": oracle.pass_rate(res.maxae),
+                                                                     "robust": oracle.pass_rate(rob),
+                                                                     "default": oracle.pass_rate(rob)}}}}
+    paths = mapping.write(fake, tmp_path, ["jaxforce", "map"])
+    assert all(p.exists() for p in paths)
+    back = json.loads((tmp_path / "map.json").read_text())
+    assert back["controllers"]["pid_dob"]["oracle"] == res.maxae.tolist()
+    assert "| pid_dob |" in (tmp_path / "map.md").read_text()
+
+
+def test_box_evaluate_counts_every_run_once():
+    from jaxforce.simulate import STATUS_NAMES
+
+    s = box.BoxSample(n=2, seed=11, duration=SHORT)
+    ev = box.evaluate(s, {}, ["pid_dob"])
+    r = ev["controllers"]["pid_dob"]
+    assert sum(r["status"].values()) == 2 and set(STATUS_NAMES.values()) <= set(r["status"])
+    sm = jaxforce.summarize_sweep(ev["table"], "maxae", box.PASS_THRESHOLD)["pid_dob"]
+    assert r["n_pass"] == sm["n_pass"] and r["pass_rate"] == pytest.approx(sm["pass_rate"])
+    assert ev["command"].startswith("jaxforce sweep --lhs 2 --range membrane.lam=5000:100000:log")

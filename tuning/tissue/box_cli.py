@@ -1,0 +1,58 @@
+"""``jaxforce box``: pass rates of the shipped defaults and the robust box sets on an LHS of the tissue box.
+
+    jaxforce box                                  # 2048 points, seed 2026, 0.5 and 1 Hz, 5 s, default world
+    python -m tuning.tissue.box_cli --n 256 --out /tmp/box       # until `box` is registered
+
+Writes ``summary.json`` (pass rates, status classes, commands, manifest) and ``summary.md``. The CLI
+parses arguments and calls :mod:`tuning.tissue.summary`; it holds no logic.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+HELP = "tissue-box pass rates of the defaults and the robust box sets (summary.json/.md)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--n", type=int, default=2048, help="LHS points (default 2048)")
+    p.add_argument("--seed", type=int, default=2026, help="sampler and noise seed (default 2026)")
+    p.add_argument("--freq", type=float, action="append", dest="freqs", default=None,
+                   help="reference frequency, Hz (repeat; default 0.5 and 1)")
+    p.add_argument("--duration", type=float, default=5.0, help="simulated time per run, s (default 5)")
+    p.add_argument("--world", default="default", help="world preset (default: default)")
+    p.add_argument("--controller", action="append", dest="controllers", default=None,
+                   help="controller (repeat; default all four)")
+    p.add_argument("--out", default="tuning/results/tissue_box", help="output folder")
+    p.add_argument("--sweeps", default=None, metavar="DIR",
+                   help="keep each sweep's chunks in DIR/<freq>_<set>/ (a rerun reuses them; default: memory only)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def run(args) -> int:
+    from jaxforce._xla.flags import apply, usable_cores
+
+    apply(n_devices=usable_cores())  # one XLA host device per core for the sweeps, before JAX starts
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from . import summary
+    from .box import BoxSample
+
+    sample = BoxSample(n=args.n, seed=args.seed, duration=args.duration, world=args.world)
+    s = summary.box_summary(sample, tuple(args.freqs or (0.5, 1.0)), tuple(args.controllers or summary.CONTROLLERS),
+                            progress=not args.quiet, sweeps_dir=args.sweeps)
+    argv = getattr(args, "argv", ["python -m tuning.tissue.box_cli", *sys.argv[1:]])
+    for p in summary.write(s, args.out, argv):
+        print(f"wrote {p}")
+    return 0
+
+
+if __name__ == "__main__":  # until the lead registers `box` in jaxforce/cli/main.py
+    import importlib
+
+    _main = importlib.import_module("jaxforce.cli.main")
+
+    _main.SUBCOMMANDS.setdefault("box", ("tuning.tissue.box_cli", HELP))
+    sys.exit(_main.main(["box", *sys.argv[1:]]))

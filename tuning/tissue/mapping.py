@@ -1,0 +1,215 @@
+"""The oracle map (``jaxforce map``): per tissue point, the best error of a gain set tuned for that point,
+beside the robust box set's and the shipped defaults' errors on the same runs.
+
+The design is a sweep design (:func:`jaxforce.plan_sweep`): a grid over ``lam`` (log) x ``a_hc`` at one
+``nu``, or an LHS of the whole box. The robust and default sets are evaluated with
+:func:`jaxforce.run_sweep` on that design; the oracle with :func:`tuning.tissue.oracle.tune_points`.
+Where the oracle passes and the robust set does not, one gain set is not enough there (gain
+scheduling over the tissue would be needed); where neither passes, no tuning of that controller's
+parameters found a passing point within the budget.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+import jaxforce
+from jaxforce import ParameterError
+
+from . import box as boxmod
+from . import oracle
+
+CONTROLLERS = ("proposed", "wo_smc", "pid_dob", "mfitsmc")
+
+
+@dataclasses.dataclass(frozen=True)
+class MapDesign:
+    """The points of the map.
+
+    Attributes:
+      kind: ``grid`` (``n_lam x n_a_hc`` points at ``nu``) or ``lhs`` (``n`` points over the box).
+      n_lam, n_a_hc, nu: grid size and exponent.
+      n: LHS points.
+      seed: sampler seed and evaluation noise seed (the oracle trains on ``seed + 1``).
+      freq, duration, world: the evaluation run (the box criterion's: 0.5 Hz, 5 s, default world).
+    """
+
+    kind: str = "grid"
+    n_lam: int = 8
+    n_a_hc: int = 8
+    nu: float = 1.5
+    n: int = 64
+    seed: int = 4242
+    freq: float = 0.5
+    duration: float = 5.0
+    world: str = "default"
+
+    @property
+    def n_points(self) -> int:
+        return self.n_lam * self.n_a_hc if self.kind == "grid" else self.n
+
+    def sample(self) -> boxmod.BoxSample:
+        return boxmod.BoxSample(n=max(self.n, 1), seed=self.seed, freq=self.freq, duration=self.duration,
+                                world=self.world)
+
+    def sweep_config(self, controllers: Sequence[str], params_files: dict[str, str]) -> jaxforce.SweepConfig:
+        if self.kind not in ("grid", "lhs"):
+            raise ParameterError(f"tissue map: kind = {self.kind!r}; allowed: ['grid', 'lhs']")
+        if self.kind == "lhs":
+            return boxmod.sweep_config(self.sample(), controllers, params_files)
+        box = boxmod.tissue_box()
+        for name, v in (("n_lam", self.n_lam), ("n_a_hc", self.n_a_hc)):
+            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 4096:
+                raise ParameterError(f"tissue map: {name} = {v!r}; allowed: an integer in [1, 4096]")
+        lo, hi, _ = box["membrane.nu"]
+        if isinstance(self.nu, bool) or not isinstance(self.nu, (int, float)) or not lo <= self.nu <= hi:
+            raise ParameterError(f"tissue map: nu = {self.nu!r}; allowed: a number in [{lo:g}, {hi:g}]")
+        self.sample().check()  # seed, freq, duration, world
+        (llo, lhi, _), (alo, ahi, _) = box["membrane.lam"], box["membrane.a_hc"]
+        grid = (jaxforce.Axis.linspace("membrane.lam", llo, lhi, self.n_lam, log=True),
+                jaxforce.Axis.linspace("membrane.a_hc", alo, ahi, self.n_a_hc),
+                jaxforce.Axis("membrane.nu", (float(self.nu),)))
+        return jaxforce.SweepConfig(controllers=tuple(controllers), params_files=tuple(params_files.items()),
+                                    world=self.world, freq=float(self.freq), duration=float(self.duration),
+                                    grid=grid, seed=int(self.seed), threshold=boxmod.PASS_THRESHOLD,
+                                    heatmap=("membrane.lam", "membrane.a_hc"))
+
+
+def _maxae_of(table: dict, controller: str) -> np.ndarray:
+    from jaxforce.simulate import OK
+
+    sel = np.asarray(table["controller"]) == controller
+    m = np.asarray(table["maxae"], dtype=float)[sel]
+    return np.where(np.asarray(table["status_code"])[sel] == OK, m, np.inf)
+
+
+def run_map(design: MapDesign, controllers: Sequence[str] = CONTROLLERS, *, budget: int = 12,
+            robust_set: str = "best", memory_limit: float | None = None, too_large: str = "shrink", progress: bool = False) -> dict:
+    """The oracle map of ``controllers`` over ``design``.
+
+    Returns:
+      a dict: ``design`` (column arrays, units in the names), per controller ``oracle``, ``robust``,
+      ``default`` MaxAE arrays in N (``inf``: the run was not ok), ``start`` (the oracle's start on
+      its evaluation run), pass rates, wall times, notes.
+    """
+    for c in controllers:
+        if c not in CONTROLLERS:
+            raise ParameterError(f"tissue map: controller = {c!r}; allowed: {list(CONTROLLERS)}")
+    robust = {c: str(oracle.robust_params_file(c, robust_set)) for c in controllers
+              if oracle.robust_params_file(c, robust_set).exists()}
+    cfg_r = design.sweep_config(controllers, robust)
+    cfg_d = design.sweep_config(controllers, {})
+    p = jaxforce.plan_sweep(cfg_r)
+    names, values = p.design.names, p.design.values
+    mem = oracle.membranes_of_design(names, values, design.nu)
+    # every check (sizes, memory) before anything compiles
+    from jaxforce.sweep import available_memory
+
+    limit = available_memory() if memory_limit is None else float(memory_limit)
+    for c in controllers:
+        cfg = oracle.map_config(c, iterations=budget, freq=design.freq, duration=design.duration,
+                                world=design.world, train_seed=design.seed + 1, start=robust_set)
+        oracle.plan_chunks(len(mem), oracle.bytes_per_problem(cfg), limit, too_large)
+    t0 = time.perf_counter()
+    r_rob = jaxforce.run_sweep(cfg_r, None, progress=progress)
+    r_def = jaxforce.run_sweep(cfg_d, None, progress=progress)
+    sweep_s = time.perf_counter() - t0
+    out = {"design": {**dataclasses.asdict(design), "columns": {n: values[:, j].tolist() for j, n in enumerate(names)}},
+           "budget_iterations": budget, "controllers": {}, "notes": [], "sweep_s": sweep_s,
+           "robust_params": robust, "robust_set": robust_set,
+           "commands": {"robust": _sweep_command(design, controllers, robust),
+                        "default": _sweep_command(design, controllers, {})}}
+    for c in controllers:
+        t1 = time.perf_counter()
+        also = [str(oracle.robust_params_file(c, w)) for w in oracle.ROBUST_FILES
+                if w != robust_set and oracle.robust_params_file(c, w).exists()] + ["defaults"]
+        pr = oracle.tune_points(c, mem, budget, design.seed, freq=design.freq, duration=design.duration,
+                                world=design.world, start=robust_set, also=also, memory_limit=memory_limit,
+                                too_large=too_large,                                progress=progress)
+        wall = time.perf_counter() - t1
+        rob, dft = _maxae_of(r_rob.table, c), _maxae_of(r_def.table, c)
+        orc = pr.maxae
+        out["notes"] += list(pr.notes)
+        out["controllers"][c] = {
+            "oracle": orc.tolist(), "robust": rob.tolist(), "default": dft.tolist(),
+            "start": pr.start_maxae.tolist(), "train_tuned_mN": pr.train_tuned.tolist(),
+            "train_start_mN": pr.train_start.tolist(),
+            "robust_set": robust.get(c, "defaults (no robust set found)"),
+            "pass_rate": {"oracle": oracle.pass_rate(orc), "robust": oracle.pass_rate(rob),
+                          "default": oracle.pass_rate(dft)},
+            "tune_s": wall,
+        }
+    return out
+
+
+def _sweep_command(design: MapDesign, controllers, params_files) -> str:
+    if design.kind == "lhs":
+        return design.sample().command(controllers, params_files)
+    b = boxmod.tissue_box()
+    (llo, lhi, _), (alo, ahi, _) = b["membrane.lam"], b["membrane.a_hc"]
+    ctl = " ".join(f"--controller {c}" for c in controllers)
+    prm = " ".join(f"--params {c}={f}" for c, f in params_files.items())
+    return (f"jaxforce sweep --grid membrane.lam={llo:g}:{lhi:g}:{design.n_lam}:log "
+            f"--grid membrane.a_hc={alo:g}:{ahi:g}:{design.n_a_hc} --grid membrane.nu={design.nu:g} "
+            f"--duration {design.duration:g} --freq {design.freq:g} --world {design.world} --seed {design.seed} "
+            f"{ctl} {prm}").strip()
+
+
+def pass_table_md(res: dict) -> str:
+    """The pass-rate table (oracle vs robust vs default) as markdown."""
+    rows = ["| controller | default | robust set | oracle (per-point tuning) | robust / oracle |",
+            "|---|---|---|---|---|"]
+    for c, r in res["controllers"].items():
+        pr = r["pass_rate"]
+        ratio = pr["robust"] / pr["oracle"] if pr["oracle"] > 0 else math.nan
+        rows.append(f"| {c} | {100 * pr['default']:.1f} % | {100 * pr['robust']:.1f} % | {100 * pr['oracle']:.1f} % "
+                    f"| {100 * ratio:.0f} % |")
+    return "\n".join(rows)
+
+
+def write(res: dict, out_dir: str | Path, argv: Sequence[str] = ()) -> list[Path]:
+    """``map.json``, ``map.md`` and ``map.png`` (heatmaps) in ``out_dir``."""
+    from jaxforce.io import atomic_write_text, ensure_writable_dir, manifest, write_json
+
+    from .plots import plot_map
+
+    out = ensure_writable_dir(out_dir)
+    res = dict(res, manifest=manifest({"design": res["design"], "budget": res["budget_iterations"]},
+                                      res["design"]["seed"], argv=list(argv)))
+    write_json(out / "map.json", res)
+    png = plot_map(res, out / "map.png")
+    d = res["design"]
+    n = len(next(iter(d["columns"].values())))
+    timing = "; ".join(f"{c}: {r['tune_s']:.0f} s" for c, r in res["controllers"].items())
+    md = [f"# Oracle map ({d['kind']}, {n} points, {d['freq']:g} Hz, {d['duration']:g} s, world {d['world']})", "",
+          f"Robust set: `{res.get('robust_set', 'best')}` of each controller's box tuning run "
+          f"({', '.join(f'{c}: {f}' for c, f in res['robust_params'].items())}).", "",
+          f"Command: `{' '.join(argv)}`" if argv else "", "",
+          "Pass: MaxAE <= 20 mN (status ok). Oracle: each point's own gains: "
+          f"{res['budget_iterations']} batched gradient iterations per point from the robust set, and the best "
+          "on the point's training run (another noise seed) of that tuned point, the robust set, the robust run's "
+          "gradient and CMA-ES points and the defaults; scored on the evaluation run.", "",
+          pass_table_md(res), "",
+          f"Sweeps (robust and default sets): {res['sweep_s']:.0f} s. Oracle tuning wall time: {timing}.", "",
+          f"Robust-set sweep: `{res['commands']['robust']}`", "", f"Default sweep: `{res['commands']['default']}`"]
+    md += [f"- note: {x}" for x in res["notes"]]
+    atomic_write_text(out / "map.md", "\n".join(md) + "\n")
+    return [out / "map.json", out / "map.md", png]
+
+
+def replot(out_dir: str | Path) -> Path:
+    """Redraw ``map.png`` from ``map.json`` (no simulation)."""
+    import json
+
+    from .plots import plot_map
+
+    f = Path(out_dir) / "map.json"
+    if not f.exists():
+        raise ParameterError(f"tissue map: --replot: no {str(f)!r}; allowed: a folder written by jaxforce map")
+    return plot_map(json.loads(f.read_text()), Path(out_dir) / "map.png")

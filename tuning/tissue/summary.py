@@ -1,0 +1,124 @@
+"""The box pass rates (issue 16, headline): shipped defaults and robust box sets of every controller on a
+2048-point LHS of the tissue box, at 0.5 Hz and 1 Hz; ``summary.json`` and ``summary.md``."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Sequence
+
+from . import box as boxmod
+from .oracle import RESULTS, robust_params_file
+
+CONTROLLERS = ("proposed", "wo_smc", "pid_dob", "mfitsmc")
+TARGET = 0.90  # box pass rate of the robust proposed set
+TARGET_OF_ORACLE = 0.95  # ... or this share of the oracle's pass rate, where the map shows 90 % is out of reach
+
+
+def robust_files(controllers: Sequence[str], which: str = "best") -> dict[str, str]:
+    """``{controller: file}`` of one set of every box tuning run (see :data:`tuning.tissue.oracle.ROBUST_FILES`)."""
+    from jaxforce import ParameterError
+
+    missing = [c for c in controllers if not robust_params_file(c, which).exists()]
+    if missing:
+        raise ParameterError(f"box summary: no robust set for {missing}; allowed: controllers with "
+                             f"{RESULTS}/<controller>/best_params.json (run jaxforce tune --config "
+                             "tuning/configs/tissue_box_<controller>.toml first)")
+    return {c: str(robust_params_file(c, which)) for c in controllers}
+
+
+def box_summary(sample: boxmod.BoxSample, freqs: Sequence[float] = (0.5, 1.0),
+                controllers: Sequence[str] = CONTROLLERS, progress: bool = False, sweeps_dir=None) -> dict:
+    """Evaluate the defaults, the robust sets (``best_params.json``: recommended, certified) and the CMA-ES
+    baseline's sets of ``controllers`` on ``sample`` at each of ``freqs``.
+
+    ``sweeps_dir``: keep each sweep's chunks and tables in ``sweeps_dir/<freq>_<set>/`` (a rerun reuses
+    the chunks of every controller and set already computed)."""
+    robust = robust_files(controllers)
+    cmaes = robust_files(controllers, "cmaes")
+    for f in freqs:
+        dataclasses.replace(sample, freq=float(f)).check()
+    out = {"criterion": f"status ok and MaxAE <= {boxmod.PASS_THRESHOLD * 1e3:g} mN",
+           "sample": dataclasses.asdict(sample), "box": boxmod.tissue_box(), "results": {}}
+    for f in freqs:
+        s = dataclasses.replace(sample, freq=float(f))
+        key = f"{f:g}Hz"
+        out["results"][key] = {}
+        for set_name, files in (("default", {}), ("robust", robust), ("cmaes", cmaes)):
+            sub = None if sweeps_dir is None else Path(sweeps_dir) / f"{key}_{set_name}"
+            ev = boxmod.evaluate(s, files, controllers, out_dir=sub, progress=progress)
+            ev.pop("table")
+            out["results"][key][set_name] = ev
+    return out
+
+
+def oracle_ratio(map_dir: Path) -> dict | None:
+    """Robust / oracle pass rate per controller from the oracle maps over an LHS of the box found in
+    ``map_dir`` (``map.json``, or one ``<controller>/map.json`` per controller); None if there is none."""
+    out = {}
+    for f in sorted([map_dir / "map.json", *map_dir.glob("*/map.json")]):
+        if not f.exists():
+            continue
+        m = json.loads(f.read_text())
+        if m["design"]["kind"] != "lhs":
+            continue
+        for c, r in m["controllers"].items():
+            out[c] = dict(r["pass_rate"], n_points=len(r["oracle"]), robust_set=m.get("robust_set", "best"),
+                          file=str(f))
+    return out or None
+
+
+def to_markdown(s: dict, argv: Sequence[str] = (), oracle: dict | None = None) -> str:
+    from jaxforce.simulate import STATUS_NAMES
+
+    smp = s["sample"]
+    lines = [f"# Tissue-box pass rates ({smp['n']}-point LHS, seed {smp['seed']}, {smp['duration']:g} s, "
+             f"world {smp['world']})", "", f"Criterion: {s['criterion']}.", ""]
+    if argv:
+        lines += [f"Produced by: `{' '.join(argv)}`", ""]
+    names = list(STATUS_NAMES.values())
+    for key, sets in s["results"].items():
+        lines += [f"## {key}", "", "| controller | set | pass rate | MaxAE p50 / p90 [mN] | "
+                  + " | ".join(names) + " |", "|---|---|---|---|" + "---|" * len(names)]
+        for c in sets["robust"]["controllers"]:
+            for set_name in ("default", "robust", "cmaes"):
+                r = sets[set_name]["controllers"][c]
+                q = r["maxae_mN_quantiles_of_ok"]
+                lines.append(f"| {c} | {set_name} | {100 * r['pass_rate']:.1f} % | {q['p50']:.1f} / {q['p90']:.1f} | "
+                             + " | ".join(str(r["status"].get(n, 0)) for n in names) + " |")
+        lines += [""] + [f"- {n}: `{sets[n]['command']}`" for n in ("default", "robust", "cmaes")] + [""]
+    lines += ["## Targets", ""]
+    hz = s["results"].get("0.5Hz")
+    for c in (hz or {}).get("robust", {}).get("controllers", {}):
+        rate = hz["robust"]["controllers"][c]["pass_rate"]
+        cm = hz["cmaes"]["controllers"][c]["pass_rate"]
+        txt = (f"- {c}: box pass rate of the robust set {100 * rate:.1f} % (target {100 * TARGET:.0f} %: "
+               f"{'met' if rate >= TARGET else 'NOT met'}); CMA-ES set {100 * cm:.1f} %")
+        if oracle and c in oracle:
+            o = oracle[c]
+            share = o["robust"] / o["oracle"] if o["oracle"] > 0 else math.nan
+            txt += (f"; on the oracle map ({o['n_points']} LHS points, robust set = {o['robust_set']}) "
+                    f"robust {100 * o['robust']:.1f} % vs oracle {100 * o['oracle']:.1f} % = {100 * share:.0f} % "
+                    "of the oracle; ")
+            if o["oracle"] >= TARGET:
+                txt += (f"the oracle reaches {100 * TARGET:.0f} %, so the {100 * TARGET_OF_ORACLE:.0f} %-of-oracle "
+                        "clause does not apply")
+            else:
+                txt += (f"the oracle stays below {100 * TARGET:.0f} %, so the {100 * TARGET_OF_ORACLE:.0f} %-of-oracle "
+                        f"clause applies to the map's set: {'met' if share >= TARGET_OF_ORACLE else 'NOT met'}")
+        lines.append(txt)
+    return "\n".join(lines) + "\n"
+
+
+def write(s: dict, out_dir: str | Path = RESULTS, argv: Sequence[str] = ()) -> list[Path]:
+    from jaxforce.io import atomic_write_text, ensure_writable_dir, manifest, write_json
+
+    out = ensure_writable_dir(out_dir)
+    oracle = oracle_ratio(out / "map")
+    doc = dict(s, command=" ".join(argv), oracle_map=oracle,
+               manifest=manifest({"sample": s["sample"], "box": s["box"]}, s["sample"]["seed"], argv=list(argv)))
+    write_json(out / "summary.json", doc)
+    atomic_write_text(out / "summary.md", to_markdown(s, argv, oracle))
+    return [out / "summary.json", out / "summary.md"]
