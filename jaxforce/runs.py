@@ -42,7 +42,7 @@ class SimulateConfig:
       reference: reference kind.
       freq: reference frequency, Hz.
       peak: reference peak, N.
-      preload: reference offset ``F_pre``, N.
+      offset: reference offset (preload) ``F_pre``, N.
       duration: s (``None``: the paper's 10 s at 0.2 Hz, else 5 s).
       seed: noise seed (the first of ``seeds``).
       seeds: number of noise seeds (metrics mean and spread when > 1).
@@ -60,7 +60,7 @@ class SimulateConfig:
     reference: str = "sinusoid"
     freq: float = 0.5
     peak: float = 0.2
-    preload: float = 0.0
+    offset: float = 0.0
     duration: float | None = None
     seed: int = 0
     seeds: int = 1
@@ -81,7 +81,7 @@ def build(cfg: SimulateConfig):
     """
     check_int("SimulateConfig", "seeds", cfg.seeds, 1, 10_000)
     check_int("SimulateConfig", "seed", cfg.seed, 0, 2**31 - 1 - cfg.seeds)
-    for name in ("freq", "peak", "preload", "x0"):
+    for name in ("freq", "peak", "offset", "x0"):
         check_range("SimulateConfig", name, getattr(cfg, name))
     ctrl = controller(cfg.controller)
     params = ctrl.default_params()
@@ -92,7 +92,7 @@ def build(cfg: SimulateConfig):
     if not cfg.noise:
         w = w.replace(sensors=w.sensors.replace(force_noise=0.0))
     check_start(w, cfg.x0)
-    ref = Reference(peak=cfg.peak, freq=cfg.freq, offset=cfg.preload, kind=cfg.reference)
+    ref = Reference(peak=cfg.peak, freq=cfg.freq, offset=cfg.offset, kind=cfg.reference)
     duration = cfg.duration if cfg.duration is not None else paper_duration(cfg.freq)
     n_steps_for(duration, w)  # checks the duration
     check_nonzero(ref, duration, w.Ts)

@@ -27,7 +27,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "(default: sinusoid)")
     p.add_argument("--freq", type=float, default=0.5, help="reference frequency, Hz (default: 0.5)")
     p.add_argument("--peak", type=float, default=0.2, help="reference peak, N (default: 0.2)")
-    p.add_argument("--preload", type=float, default=0.0, help="reference offset F_pre, N (default: 0)")
+    p.add_argument("--offset", "--preload", dest="offset", type=float, default=0.0,
+                   help="reference offset (preload) F_pre, N (default: 0)")
     p.add_argument("--duration", type=float, default=None, help="simulated time, s (default: 10 s at 0.2 Hz and "
                    "below, else 5 s, as in the paper)")
     p.add_argument("--seed", type=int, default=0, help="first force-noise seed, an integer >= 0 (default: 0)")

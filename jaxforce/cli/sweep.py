@@ -33,7 +33,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="single_layer, two_layer, or a JSON/TOML file with lam, gamma, nu (as `jaxforce simulate`)")
     p.add_argument("--freq", type=float, default=None, help="reference frequency, Hz (default 0.5)")
     p.add_argument("--peak", type=float, default=None, help="reference peak, N (default 0.2)")
-    p.add_argument("--preload", dest="offset", type=float, default=None, help="reference offset F_pre, N")
+    p.add_argument("--offset", "--preload", dest="offset", type=float, default=None,
+                   help="reference offset (preload) F_pre, N")
     p.add_argument("--duration", type=float, default=None, help="simulated time per run, s (default 5)")
     p.add_argument("--x0", type=float, default=None, help="initial position, m")
     p.add_argument("--grid", action="append", default=None, metavar="PATH=LO:HI:N[:log] | PATH=V1,V2,..",
