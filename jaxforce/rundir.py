@@ -44,6 +44,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 import time
 from pathlib import Path
 from typing import Any, Iterable, Literal
@@ -97,7 +98,7 @@ class RunDir:
 
     def mark_part(self, name: str, fingerprint: str, files: Iterable[str | Path]) -> "RunDir":
         """Record part ``name`` as finished (files relative to :attr:`path`); rewrites ``run.json``."""
-        rel = [str(Path(f).relative_to(self.path)) if Path(f).is_absolute() else str(f) for f in files]
+        rel = [os.path.relpath(Path(f).resolve(), self.path.resolve()) for f in files]
         parts = {**self.parts, name: {"fingerprint": fingerprint, "files": rel,
                                       "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}}
         new = dataclasses.replace(self, parts=parts)
