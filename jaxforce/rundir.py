@@ -98,7 +98,7 @@ class RunDir:
 
     def mark_part(self, name: str, fingerprint: str, files: Iterable[str | Path]) -> "RunDir":
         """Record part ``name`` as finished (files relative to :attr:`path`); rewrites ``run.json``."""
-        rel = [os.path.relpath(Path(f).resolve(), self.path.resolve()) for f in files]
+        rel = [self._relative(f) for f in files]
         parts = {**self.parts, name: {"fingerprint": fingerprint, "files": rel,
                                       "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}}
         new = dataclasses.replace(self, parts=parts)
@@ -106,6 +106,15 @@ class RunDir:
         record["parts"] = parts
         atomic_write_text(self.path / RUN_FILE, json.dumps(record, indent=2))
         return new
+
+    def _relative(self, f: str | Path) -> str:
+        """``f`` relative to :attr:`path`: a name in the folder stays; a path (absolute, or relative to the
+        working directory, such as ``runs/simulate/metrics.json``) inside the folder is made relative."""
+        p = Path(f)
+        inside = p.resolve().is_relative_to(self.path.resolve())
+        if (p.is_absolute() or p.exists()) and inside and not (self.path / p).exists():
+            return os.path.relpath(p.resolve(), self.path.resolve())
+        return str(p)
 
     def part(self, name: str) -> dict | None:
         """The record of part ``name``, or ``None``."""

@@ -65,7 +65,7 @@ def test_build_checks_before_compiling():
         build(SimulateConfig(x0=-0.05))
     with pytest.raises(jf.ParameterError, match="F_d = 0 N"):
         build(SimulateConfig(freq=0.0))
-    build(SimulateConfig(freq=0.0, preload=0.05))  # a constant preload is a reference
+    build(SimulateConfig(freq=0.0, offset=0.05))  # a constant preload is a reference
 
 
 def test_diverged_summary_prints_no_metrics():
