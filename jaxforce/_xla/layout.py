@@ -1,14 +1,6 @@
-"""Ways of writing the loop so that XLA:CPU fuses it well; same values, less work.
+"""Layout hints for the batched closed loop (applied through :mod:`jaxforce._xla.hints`); same values, less work.
 
-:func:`sum_last` / :func:`dot_last`: sums over short trailing axes written as
-explicit additions. In one large vmapped batch XLA:CPU hands a reduction
-(``jnp.sum``, a vector ``@``) to a library kernel (YNNPACK) that costs several
-times the plain elementwise loop when the reduced axis is short; a chain of
-additions over slices fuses into the surrounding elementwise kernel instead
-(docs/performance.md, item 5). But it fuses into *every* kernel that needs the
-sum: where several do, :func:`dot_stored` is the better form.
-
-:func:`computed_once` and :func:`dot_stored`: a value that many kernels need, computed once.
+:func:`computed_once`: a value that many kernels need, computed once and stored.
 
 :func:`runs_minor`: a layout hint for the batched carry of the simulation loop.
 """
@@ -19,56 +11,6 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 from jax.experimental.layout import Layout, with_layout_constraint
-
-
-@jax.custom_jvp
-def sum_last(x: Array) -> Array:
-    """``x.sum(-1)`` as a left-to-right chain of additions (the order of a plain loop), shape ``x.shape[:-1]``.
-
-    For short axes only (the chain is unrolled in the traced program). The
-    derivative is the ordinary ``jnp.sum``: differentiating the chain itself
-    would transpose each slice into a padded full-size array (quadratic work
-    in the backward pass), whereas the transpose of a sum is a broadcast.
-    """
-    n = x.shape[-1]
-    if n == 0:
-        return x.sum(-1)
-    out = x[..., 0]
-    for i in range(1, n):
-        out = out + x[..., i]
-    return out
-
-
-@sum_last.defjvp
-def _sum_last_jvp(primals, tangents):
-    (x,), (t,) = primals, tangents
-    return sum_last(x), jnp.sum(t, axis=-1)
-
-
-def dot_last(a: Array, b: Array) -> Array:
-    """``(a * b).sum(-1)`` with :func:`sum_last`: an inner product over a short trailing axis."""
-    return sum_last(a * b)
-
-
-def dot_stored(a: Array, b: Array) -> Array:
-    """``(a * b).sum(-1)`` as one reduction, which XLA:CPU computes in a kernel of its own and stores.
-
-    For a sum that several kernels of a step need: XLA:CPU never fuses a
-    reduction into an elementwise consumer, so its result is computed once and
-    read by every consumer. Written as an unrolled chain (:func:`dot_last`) it
-    is cheap elementwise code, and XLA duplicates it into each consumer: the
-    RBF output ``u_NN = w . phi`` (28 terms) is part of ``u``, which ~7 carried
-    outputs of a step need (the delay line, the effort and total-variation
-    sums, the status test), so every control step summed the 28 products ~7
-    times, in a sweep group reading them as stride-28 columns of the
-    ``(32, 28)`` batch. Same-process A/B, groups of 32, swept ``nu``, with
-    the reference change of the same commit: 1.13-1.17x float64, 1.35-1.5x
-    float32 per run-step (docs/performance.md, item 13). In one plain vmap of
-    thousands of runs XLA hands the reduction to its YNNPACK kernel instead,
-    which the ablation measured at 1-9 % slower than the chain; a sweep on CPU
-    uses that path only with fewer host devices than cores.
-    """
-    return jnp.sum(a * b, axis=-1)
 
 
 def computed_once(pred: Array) -> Array:

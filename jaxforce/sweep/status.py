@@ -11,34 +11,31 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..simulate import DIVERGED_CODES, OK, STATUS_NAMES, is_diverged  # noqa: F401  (is_diverged re-exported)
+
 
 def names() -> dict[int, str]:
     """``{code: name}`` of every status the simulator reports."""
-    from ..simulate import STATUS_NAMES
-
     return {int(c): n for c, n in STATUS_NAMES.items()}
 
 
 def ok_code() -> int:
-    from ..simulate import OK
-
     return int(OK)
 
 
 def diverged_codes() -> frozenset[int]:
-    """Codes of runs the simulator stopped (every code but ok where the simulator lists none)."""
-    import importlib
-
-    sim = importlib.import_module("..simulate", __package__)  # the module (jaxforce.simulate is also the function)
-    codes = getattr(sim, "DIVERGED_CODES", None)
-    if codes is None:
-        codes = [c for c in names() if c != ok_code()]
-    return frozenset(int(c) for c in codes)
+    """Codes of runs the simulator stopped (metrics partial)."""
+    return frozenset(int(c) for c in DIVERGED_CODES)
 
 
-def is_diverged(code) -> np.ndarray:
-    """Elementwise: was the run stopped (metrics partial)?"""
-    return np.isin(np.asarray(code), sorted(diverged_codes()))
+def counts(code) -> dict[str, int]:
+    """Runs per status name (every name, zeros included; ``unknown`` for codes the simulator does not define)."""
+    code = np.asarray(code)
+    out = {nm: int(np.sum(code == c)) for c, nm in sorted(names().items())}
+    unknown = int(np.sum(~np.isin(code, list(names()))))
+    if unknown:
+        out["unknown"] = unknown
+    return out
 
 
 def label(code: int) -> str:

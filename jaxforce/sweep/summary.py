@@ -39,7 +39,6 @@ def summarize(table: dict[str, np.ndarray], metric: str = "maxae", threshold: fl
       limit cycle's large error counts); ``cvar`` is the mean of the worst
       ``ceil((1 - alpha) n)`` (for ``thm1_fraction`` the lowest).
     """
-    names = St.names()
     out = {}
     for name in controllers_of(table):
         r = rows_of(table, name)
@@ -47,10 +46,7 @@ def summarize(table: dict[str, np.ndarray], metric: str = "maxae", threshold: fl
         ok = r["status"] == "ok"
         stopped = St.is_diverged(code)
         ps = passed(r, metric, threshold)
-        counts = {nm: int(np.sum(code == c)) for c, nm in sorted(names.items())}
-        unknown = int(np.sum(~np.isin(code, list(names))))
-        if unknown:
-            counts["unknown"] = unknown
+        counts = St.counts(code)
         out[name] = {
             "n_points": int(len(code)),
             "n_ok": int(ok.sum()),

@@ -106,14 +106,9 @@ def sweep_config(sample: BoxSample, controllers: Sequence[str], params_files: di
 
 def status_counts(table: dict[str, np.ndarray], controller: str) -> dict[str, int]:
     """Runs of ``controller`` per status class, by the simulator's names (``jaxforce.simulate.STATUS_NAMES``)."""
-    from jaxforce.simulate import STATUS_NAMES
+    from jaxforce.sweep.status import counts
 
-    codes = np.asarray(table["status_code"])[np.asarray(table["controller"]) == controller]
-    out = {name: int(np.sum(codes == code)) for code, name in sorted(STATUS_NAMES.items())}
-    unknown = int(np.sum(~np.isin(codes, list(STATUS_NAMES))))
-    if unknown:
-        out["unknown"] = unknown
-    return out
+    return counts(np.asarray(table["status_code"])[np.asarray(table["controller"]) == controller])
 
 
 def pass_mask(table: dict[str, np.ndarray], controller: str) -> np.ndarray:
