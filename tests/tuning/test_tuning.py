@@ -196,6 +196,7 @@ def test_nan_loss_is_skipped_and_counted(tuner, tmp_path):
 
 
 # -- randomised smoothing ----------------------------------------------------------------
+@pytest.mark.slow  # four gradient programs; the estimators' tests cover smoothing on closed-form problems
 def test_smoothing_offsets_shift_each_scenario():
     cfg = _cfg(train={"freqs": [0.5, 1.0], "duration": 0.2, "seeds": [0]})
     ctrl, _ = tconfig.start_params(cfg)
@@ -339,7 +340,16 @@ def test_forward_and_reverse_mode_give_the_same_steps(tuner):
     (lf, _), gf = jax.jit(value_and_grad(f, forward=True))(z)
     assert float(lf) == pytest.approx(float(lr), rel=1e-12)
     assert_tree_allclose(gf, gr, rtol=1e-9, atol=1e-12)
-    # per-scenario (clipped) gradients as well
+    assert tconfig.uses_forward_mode(tu.cfg, 6) and not tconfig.uses_forward_mode(tu.cfg, 200)
+    with pytest.raises(ParameterError, match="grad_mode"):
+        dataclasses.replace(tu.cfg, grad_mode="sideways").check()
+
+
+@pytest.mark.slow  # two more gradient programs and two tuners
+def test_forward_and_reverse_mode_give_the_same_tuner_path(tuner):
+    # ... and the same per-scenario (clipped) gradients and tuner path
+    tu, rp, obj, sc = tuner
+    z = {k: jnp.asarray(v) for k, v in rp.init().items()}
     zeros = {k: jnp.zeros((sc.size,) + v.shape) for k, v in z.items()}
     assert_tree_allclose(obj.loss_and_grad(z, sc, 2e-6, 0.5, zeros, forward=True), obj.loss_and_grad(z, sc, 2e-6, 0.5, zeros),
                          rtol=1e-9, atol=1e-12)
@@ -348,6 +358,3 @@ def test_forward_and_reverse_mode_give_the_same_steps(tuner):
         t = Tuner(obj, sc, dataclasses.replace(tu.cfg, grad_mode=mode, iterations=3), seed=0)
         runs[mode] = t.run(t.init(rp.init()), progress=False)
     assert_tree_allclose(runs["forward"].z, runs["reverse"].z, rtol=1e-9, atol=1e-12)
-    assert tconfig.uses_forward_mode(tu.cfg, 6) and not tconfig.uses_forward_mode(tu.cfg, 200)
-    with pytest.raises(ParameterError, match="grad_mode"):
-        dataclasses.replace(tu.cfg, grad_mode="sideways").check()
