@@ -32,6 +32,7 @@ from .world.plant import BoucWen, Friction, Plant, PlantState
 from .reference import Reference, evaluate as reference_at, sinusoid
 from .world.sensors import Sensors
 from .simulate import (
+    LoopState,
     SimOptions,
     SimResult,
     SimulationDiverged,

@@ -111,6 +111,10 @@ class ParamsFile(NamedTuple):
 
 
 _HEADER_KEYS = ("schema_version", "jaxforce_version", "controller", "Ts", "units", "params")
+METADATA_KEYS = ("tuned_by", "config", "picked", "membrane", "note", "source", "source_jaxforce_version",
+                 "source_schema_version", "certified", "worst_radius")
+"""Top-level keys of a parameter file that only describe where it came from; any other key is refused
+(a misspelt ``units`` would otherwise skip the unit check)."""
 
 
 def read_params_file(path: str | os.PathLike, expect: str | None = None) -> ParamsFile:
@@ -141,6 +145,10 @@ def read_params_file(path: str | os.PathLike, expect: str | None = None) -> Para
     name = data["controller"]
     if not isinstance(name, str):
         raise ParameterError(f"{where}: controller = {name!r} must be a controller name (a string)")
+    unknown = sorted(set(data) - set(_HEADER_KEYS) - set(METADATA_KEYS), key=str)
+    if unknown:
+        raise ParameterError(f"{where}: unknown top-level key(s) {unknown}; allowed: "
+                             f"{list(_HEADER_KEYS + METADATA_KEYS)}")
     ctrl = controller(name)
     if expect is not None and controller(expect) is not ctrl:
         raise ParameterError(f"{where} is for controller {name!r}, not {expect!r}")
@@ -175,10 +183,14 @@ def params_to_json(name: str, params: Any, Ts: float | None = None, **extra: Any
       name: controller name.
       params: its parameter pytree.
       Ts: the sample time the gains are for, s (default: the default world's, 1 ms).
-      **extra: further top-level keys (``tuned_by``, ...).
+      **extra: further top-level keys, from :data:`METADATA_KEYS` (``tuned_by``, ...).
     """
     from ._version import __version__
     from .world.presets import World
+
+    if set(extra) - set(METADATA_KEYS):  # a file jaxforce could not read back
+        raise ParameterError(f"params_to_json: key(s) {sorted(set(extra) - set(METADATA_KEYS))} are not "
+                             f"parameter-file metadata; allowed: {list(METADATA_KEYS)}")
 
     return {
         "schema_version": SCHEMA_VERSION,

@@ -191,7 +191,7 @@ def prepare(out_dir: str | Path, config: dict, *, command: str, force: bool = Fa
                                  "one from an older version); use --force to write into it, or another --out")
         return _start(path, config, command, fp)
     same = rec["command"] == command and rec["fingerprint"] == fp
-    if same and resume:
+    if same and resume and not force:  # forced with resume="auto": start afresh, as the table says
         return RunDir(ensure_writable_dir(path), command, fp, True, dict(rec.get("parts") or {}))
     if not same and not force:
         if rec["command"] != command:

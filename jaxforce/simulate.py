@@ -17,6 +17,11 @@ began: a divergence (non-finite state or ``|F|`` above ``force_limit``), after
 which the plant state is frozen and the sums stop, so one bad run never poisons
 a batch; or a diagnosis of a run that finished without controlling the force
 (limit cycle, contact lost, drive saturated, large error; docs/statuses.md).
+
+A run can start from a saved closed-loop state and hand back its last one
+(:class:`LoopState`: ``simulate(..., init=state, horizon=T)`` and
+``SimResult.final``): segments of a run, continued from each other, reproduce it
+(the windowed, multiple-shooting gradient of ``tuning.estimators``).
 """
 
 from __future__ import annotations
@@ -147,6 +152,7 @@ class SimResult(NamedTuple):
       ctrl_state: final controller state.
       diagnosis: :class:`~jaxforce.analysis.status.Diagnosis`, every status
         detector's own verdict (the status code picks one of them).
+      final: :class:`LoopState` after the last step (pass it as ``init`` to continue the run).
     """
 
     traj: Trajectory | None
@@ -155,6 +161,36 @@ class SimResult(NamedTuple):
     plant_state: Any
     ctrl_state: Any
     diagnosis: Any = None
+    final: Any = None
+
+
+class LoopState(NamedTuple):
+    """The closed loop between two control steps: everything the scan carries, and the next step's index.
+
+    ``simulate(..., init=state)`` continues a run from it; :attr:`SimResult.final` is the state after
+    the last step. A run of ``T`` steps in one call equals (to rounding) a run of the first ``T1``
+    steps followed by a run of ``T - T1`` steps from its ``final``, accumulators and status included,
+    when both calls are given the whole run's ``horizon = T`` (so that the reference, the noise and
+    the status detectors' limits are those of the whole run; tested).
+
+    Attributes:
+      plant: plant state (:class:`jaxforce.world.plant.PlantState`: x, m; v, m/s) at ``t_k``.
+      amp: force-amplifier output at ``t_k``, N.
+      ctrl: controller state (the controller's own pytree: filters, adaptive gains, RBFNN weights).
+      queue: ``(delay,)`` delay line of commanded inputs, V (oldest first).
+      acc: :class:`Accumulators` over steps ``0 .. k-1``.
+      status: divergence :class:`Status` so far (codes 0-2 only: the end-of-run diagnosis is not
+        part of the state).
+      k: int32 index of the next control step (``t_k = k Ts``).
+    """
+
+    plant: Any
+    amp: Array
+    ctrl: Any
+    queue: Array
+    acc: Accumulators
+    status: Status
+    k: Array
 
 
 @dataclasses.dataclass(frozen=True)
@@ -190,13 +226,51 @@ class SimOptions:
 
 
 def n_steps_for(duration: float, world: World) -> int:
-    """Number of control steps in ``duration`` seconds."""
-    check_range("simulate", "duration", duration, 0.0, 1e5, lo_open=True)
+    """Number of control steps in ``duration`` seconds (at least one control period ``Ts``)."""
+    check_range("simulate", "duration", duration, float(world.Ts), 1e5)
     return max(1, int(round(duration / world.Ts)))
 
 
 def _init_acc(z: Array) -> Accumulators:
     return Accumulators(*([z] * (len(Accumulators._fields) - 1)), watch=status_mod.init(z.dtype))
+
+
+# Accumulator fields that add over steps / take the running max (initial value 0 for both); the others
+# (n, the previous-step memories u_prev, cond_prev, V_prev, and the status detectors) are carried state.
+SUM_FIELDS = ("sum_e2", "sum_abs_e", "n_effort", "effort_nn", "effort_s", "tv_u", "thm_cond", "thm_pairs",
+              "thm_decr", "sum_t", "sum_t2", "sum_en", "sum_ten")
+MAX_FIELDS = ("max_abs_e", "max_F")
+
+
+def restart_sums(state: LoopState) -> LoopState:
+    """``state`` with the accumulators' sums and maxima reset to 0 (a segment then sums its own steps only).
+
+    The count ``n``, the previous-step memories (``u_prev``, ``cond_prev``, ``V_prev``: the first step
+    of the segment still pairs with the step before it, as in the whole run) and the status detectors
+    are kept. :func:`merge_segments` recombines the segments' accumulators.
+    """
+    acc = state.acc
+    zero = {f: jnp.zeros_like(getattr(acc, f)) for f in SUM_FIELDS + MAX_FIELDS}
+    return state._replace(acc=acc._replace(**zero))
+
+
+def merge_segments(starts: LoopState, ends: Accumulators) -> Accumulators:
+    """The accumulators of a whole run from its consecutive segments (leading axis: segment, in time order).
+
+    Args:
+      starts: each segment's initial state, as given to ``simulate(init=...)`` (after :func:`restart_sums`).
+      ends: each segment's final accumulators (``SimResult.acc``), leaves ``(n_segments,)``.
+
+    Returns:
+      Sums added over segments, maxima the max of the segments' maxima, ``n`` the sum of each segment's
+      steps counted; the carried memories and the status detectors those of the last segment. Equals
+      the accumulators of one run over the same steps to rounding (the sums' order differs).
+    """
+    out = {f: jnp.sum(getattr(ends, f), axis=0) for f in SUM_FIELDS}
+    out.update({f: jnp.max(getattr(ends, f), axis=0) for f in MAX_FIELDS})
+    out["n"] = jnp.sum(ends.n - starts.acc.n, axis=0)
+    last = jax.tree_util.tree_map(lambda a: a[-1], ends)
+    return last._replace(**out)
 
 
 def _update_acc(acc: Accumulators, live: Array, k, t, e, F, F_d, u, u_app, aux, u_n_star, window,
@@ -286,10 +360,35 @@ def control_period(controller, params, world: World, mem, ps, amp, cs, queue, re
     return Period(meas, u, u_app, u_drv, aux, ps_new, amp_new, cs_new, queue_new, F_new)
 
 
-@jax.jit(static_argnames=("controller", "n_steps", "options", "nu_static", "hints"))
+def _rest(controller, params, world: World, mem, x0, dtype) -> tuple:
+    """The carry a run starts from: the plant at rest at ``x0``, the controller's initial state, empty sums."""
+    ps0 = plant_mod.initial_state(jnp.asarray(x0, dtype))
+    amp0 = contact_force(ps0.x, ps0.v, mem)
+    cs0 = controller.init(params)
+    queue0 = jnp.zeros((world.delay,), dtype)
+    status0 = Status(jnp.int32(OK), jnp.int32(-1))
+    return ps0, amp0, cs0, queue0, _init_acc(jnp.zeros((), dtype)), status0
+
+
+def initial_state(controller: Controller, params: Any, world: World, x0: float | Array = 0.0,
+                  dtype: Any = None) -> LoopState:
+    """The :class:`LoopState` a run without ``init`` starts from (step 0; ``dtype``: default float).
+
+    ``simulate(..., init=initial_state(...), horizon=T)`` equals ``simulate(..., horizon=T)``, so
+    segments of a run (the first one included) can be batched alike (``vmap`` over states).
+    """
+    mem = world.membrane
+    nu = static_exponent(mem.nu)
+    if nu is not None:
+        mem = mem.replace(nu=nu)
+    dtype = jnp.result_type(float) if dtype is None else dtype
+    return LoopState(*_rest(controller, params, world, mem, x0, dtype), k=jnp.int32(0))
+
+
+@jax.jit(static_argnames=("controller", "n_steps", "options", "nu_static", "hints", "horizon"))
 def _simulate(
-    controller, params, world: World, reference: Reference, noise, x0, *, n_steps: int, options: SimOptions,
-    nu_static: float | None = None, hints: bool = False,
+    controller, params, world: World, reference: Reference, noise, x0, init=None, *, n_steps: int,
+    options: SimOptions, nu_static: float | None = None, hints: bool = False, horizon: int | None = None,
 ):
     p, mem, sens = world.plant, world.membrane, world.sensors
     if nu_static is not None:
@@ -298,18 +397,25 @@ def _simulate(
         mem = mem.replace(nu=nu_static)
     Ts = world.Ts
     dtype = noise.dtype
-    z = jnp.zeros((), dtype)
-
-    ps0 = plant_mod.initial_state(jnp.asarray(x0, dtype))
-    amp0 = contact_force(ps0.x, ps0.v, mem)
-    cs0 = controller.init(params)
-    queue0 = jnp.zeros((world.delay,), dtype)
-    status0 = Status(jnp.int32(OK), jnp.int32(-1))
-    ks = jnp.arange(n_steps, dtype=jnp.int32)
+    carry0 = _rest(controller, params, world, mem, x0, dtype)
+    horizon = n_steps if horizon is None else horizon
     # The reference depends on time only: evaluated for all steps before the loop (vectorised),
     # not inside it, where XLA:CPU recomputed its sin/cos in every kernel that needs F_d.
-    F_ds, dF_ds = evaluate(reference, ks.astype(dtype) * Ts)
-    lim = status_mod.limits(options.status, F_ds, p.drive.u_max, Ts, n_steps)
+    if init is None and horizon == n_steps:  # a whole run from rest
+        ks = jnp.arange(n_steps, dtype=jnp.int32)
+        F_ds, dF_ds = evaluate(reference, ks.astype(dtype) * Ts)
+        lim = status_mod.limits(options.status, F_ds, p.drive.u_max, Ts, n_steps)
+    else:  # steps k0 .. k0 + n_steps - 1 of a run of `horizon` steps: its reference, noise and limits
+        if init is not None:  # the given state, in the carry's types (so the scan's carry is consistent)
+            carry0 = jax.tree_util.tree_map(lambda d, v: jnp.asarray(v, d.dtype),
+                                            carry0, (init.plant, init.amp, init.ctrl, init.queue, init.acc,
+                                                     init.status))
+        k0 = jnp.int32(0) if init is None else jnp.asarray(init.k, jnp.int32)
+        F_all, dF_all = evaluate(reference, jnp.arange(horizon, dtype=jnp.int32).astype(dtype) * Ts)
+        lim = status_mod.limits(options.status, F_all, p.drive.u_max, Ts, horizon)
+        ks = k0 + jnp.arange(n_steps, dtype=jnp.int32)
+        cut = lambda a: jax.lax.dynamic_slice_in_dim(a, k0, n_steps)
+        F_ds, dF_ds, noise = cut(F_all), cut(dF_all), cut(noise)
     H = loop_hints(hints)  # identities unless the batch runner switched them on (jaxforce._xla.hints)
 
     def body(carry, inp):
@@ -352,14 +458,14 @@ def _simulate(
         return carry_new, out
 
     step_fn = jax.checkpoint(body) if options.checkpoint else body
-    carry0 = (ps0, amp0, cs0, queue0, _init_acc(z), status0)
-    (ps, amp, cs, _, acc, status), traj = jax.lax.scan(step_fn, carry0, (ks, noise, F_ds, dF_ds),
-                                                       unroll=options.unroll)
+    (ps, amp, cs, queue, acc, status), traj = jax.lax.scan(step_fn, carry0, (ks, noise, F_ds, dF_ds),
+                                                           unroll=options.unroll)
+    final = LoopState(ps, amp, cs, queue, acc, status, ks[-1] + 1)
     diagnosis = status_mod.diagnose(acc.watch, lim, acc.n)
     code, step = status_mod.classify(diagnosis)
     finished = status.code == OK  # a diagnosis never overrides a divergence
     status = Status(jnp.where(finished, code, status.code), jnp.where(finished, step, status.step))
-    return SimResult(traj, acc, status, ps, cs, diagnosis)
+    return SimResult(traj, acc, status, ps, cs, diagnosis, final)
 
 
 def simulate(
@@ -376,6 +482,8 @@ def simulate(
     allow_unstable: bool = False,
     noise: Array | None = None,
     hints: bool | None = None,
+    init: LoopState | None = None,
+    horizon: int | None = None,
 ) -> SimResult:
     """Simulate the closed loop.
 
@@ -406,29 +514,57 @@ def simulate(
         drawing them from ``key`` (for replay and reference comparisons).
       hints: XLA:CPU layout hints for batched loops (same values; see
         :mod:`jaxforce._xla.hints`); default: as the batch runner set them.
+      init: continue a run from this :class:`LoopState` (e.g. a previous
+        call's ``SimResult.final``; ``x0`` is then unused): steps
+        ``init.k .. init.k + n_steps - 1`` of it are simulated. Default: a
+        run from rest at step 0. It may be traced (``vmap`` over states,
+        ``jax.lax.stop_gradient`` of a saved state for truncated gradients).
+      horizon: number of steps of the whole run this call is a segment of
+        (default ``init.k + n_steps``, or ``n_steps`` without ``init``): the
+        noise drawn from ``key`` (or given, then of shape ``(horizon,)``), the
+        reference samples and the status detectors' limits are those of the
+        whole run, so that consecutive segments reproduce it. Required when
+        ``init.k`` is traced; ``init.k + n_steps <= horizon`` is checked when
+        it is concrete (a traced ``init.k`` past the end is clamped by
+        ``dynamic_slice``).
 
     Returns:
-      :class:`SimResult`.
+      :class:`SimResult` (its ``status`` and ``diagnosis`` judge steps ``0 ..
+      init.k + n_steps - 1`` of the run: the carried detectors see them all).
 
     Raises:
-      ParameterError: bad step count, or gains that fail the stability test.
+      ParameterError: bad step count, horizon or noise shape, or gains that fail the stability test.
     """
     warn_if_slow_cpu_loops()
     if n_steps is None:
         n_steps = n_steps_for(5.0 if duration is None else duration, world)
     check_int("simulate", "n_steps", n_steps, 1, 10**8)
+    if init is not None and not isinstance(init, LoopState):
+        raise ParameterError(f"simulate: init must be a LoopState (a SimResult.final); got {type(init).__name__}")
+    k0 = None
+    if init is not None and not isinstance(init.k, jax.core.Tracer):
+        k0 = int(np.asarray(init.k))
+    if horizon is None:
+        if init is not None and k0 is None:
+            raise ParameterError("simulate: horizon (the whole run's number of steps) is required when init.k is traced")
+        horizon = n_steps + (k0 or 0)
+    check_int("simulate", "horizon", horizon, n_steps, 10**8)
+    if k0 is not None and not 0 <= k0 <= horizon - n_steps:
+        raise ParameterError(f"simulate: init.k = {k0} with n_steps = {n_steps} runs past horizon = {horizon}; "
+                             f"allowed: 0 <= init.k <= {horizon - n_steps}")
     check = getattr(controller, "check", None)
     if check is not None and not allow_unstable:
         check(params)
     if noise is None:
         if key is None:
             key = jax.random.PRNGKey(0)
-        noise = jax.random.normal(key, (n_steps,), dtype=jnp.result_type(float))
-    elif np.shape(noise)[-1:] != (n_steps,):
-        raise ParameterError(f"simulate: noise must have shape ({n_steps},); got {np.shape(noise)}")
+        noise = jax.random.normal(key, (horizon,), dtype=jnp.result_type(float))
+    elif np.shape(noise)[-1:] != (horizon,):
+        raise ParameterError(f"simulate: noise must have shape ({horizon},); got {np.shape(noise)}")
     return _simulate(
-        controller, params, world, reference, noise, x0, n_steps=n_steps, options=options,
+        controller, params, world, reference, noise, x0, init, n_steps=n_steps, options=options,
         nu_static=static_exponent(world.membrane.nu), hints=hints_active() if hints is None else hints,
+        horizon=None if horizon == n_steps and init is None else horizon,
     )
 
 

@@ -329,3 +329,52 @@ def test_missing_fast_loop_flag_warns_once(tmp_path):
     assert run(base) == "1"
     assert run(base, "import jaxforce._xla.flags as e; e.apply()\n") == "0"
     assert run({**base, "JAXFORCE_FAST_CPU_LOOPS": "0"}) == "0"
+
+
+@pytest.mark.parametrize("delay", [1, 2])
+def test_run_continues_from_a_saved_loop_state(delay):
+    # 0..T in one call equals 0..T/2, then T/2..T from its final LoopState (trajectory, accumulators,
+    # status, diagnosis, final state), when both segments are told the whole run's horizon.
+    from jaxforce.simulate import initial_state, merge_segments, restart_sums
+
+    T, T1 = 400, 200
+    w = W0.replace(delay=delay)
+    key = jax.random.PRNGKey(7)
+    full = _sim(world=w, key=key, n=T)
+    a = _sim(world=w, key=key, n=T1, horizon=T)
+    assert int(a.final.k) == T1
+    b = _sim(world=w, key=key, n=T - T1, init=a.final)  # horizon defaults to init.k + n_steps = T
+    assert int(b.final.k) == T
+    joined = jax.tree_util.tree_map(lambda x, y: jnp.concatenate([x, y]), a.traj, b.traj)
+    assert_tree_allclose(joined, full.traj, rtol=1e-12, atol=1e-15)
+    assert_tree_allclose(b.acc, full.acc, rtol=1e-12, atol=1e-15)
+    assert_tree_allclose((b.status, b.diagnosis, b.final), (full.status, full.diagnosis, full.final),
+                         rtol=1e-12, atol=1e-15)
+    # given noise is the whole run's, shape (horizon,)
+    noise = jax.random.normal(key, (T,))
+    c = _sim(world=w, n=T - T1, init=a.final, noise=noise)
+    assert_tree_allclose(c.acc, full.acc, rtol=1e-12, atol=1e-15)
+    # K segments from saved states (the first from initial_state), vmapped, each with its sums restarted:
+    # merged, the whole run's accumulators
+    K = 4
+    W = T // K
+    states = [initial_state(CTRL, P0, w)]
+    for _ in range(1, K):
+        states.append(_sim(world=w, key=key, n=W, init=states[-1], horizon=T).final)
+    starts = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[restart_sums(s) for s in states])
+    seg = jax.vmap(lambda st: _sim(world=w, key=key, n=W, init=st, horizon=T))(starts)
+    assert_tree_allclose(merge_segments(starts, seg.acc), full.acc, rtol=1e-11, atol=1e-14)
+    last = jax.tree_util.tree_map(lambda x: x[-1], (seg.status, seg.final._replace(acc=None)))
+    assert_tree_allclose(last, (full.status, full.final._replace(acc=None)), rtol=1e-11, atol=1e-14)
+
+
+def test_loop_state_errors():
+    a = _sim(n=100, horizon=200)
+    with pytest.raises(jf.ParameterError, match="runs past horizon"):
+        _sim(n=150, init=a.final, horizon=200)
+    with pytest.raises(jf.ParameterError, match="horizon .* is required"):
+        jax.vmap(lambda k: _sim(n=10, init=a.final._replace(k=k)).acc.n)(jnp.arange(2, dtype=jnp.int32))
+    with pytest.raises(jf.ParameterError, match="noise must have shape"):
+        _sim(n=100, horizon=200, noise=jnp.zeros(100))
+    with pytest.raises(jf.ParameterError, match="LoopState"):
+        _sim(n=10, init=(1, 2))

@@ -85,7 +85,8 @@ def tune_batched(cfg: TuneConfig, problems: Sequence[Any], *, seeds: Sequence[in
         raise ParameterError(f"tune_batched: {len(seeds)} seeds for {len(trains)} problems; allowed: one per problem")
     ctrl, _ = start_params(cfg)
     rp = build_reparam(cfg)
-    obj = make_objective(ctrl, rp, cfg.train, cfg.objective, checkpoint=True)
+    obj = make_objective(ctrl, rp, cfg.train, cfg.objective, checkpoint=True,
+                         radius_max=cfg.optimizer.radius_max)
     tuner = Tuner(obj, trains[0], cfg.optimizer, cfg.seed)
     bt = BatchedTuner(tuner, trains)
     z0 = rp.init()

@@ -2,16 +2,21 @@
 
 Every result is re-evaluated with the exact sign (``smc.boundary = 0``) and
 checked by :func:`jaxforce.stability_report` (Property 1, discretised error
-model, Lyapunov ``P``, linearised sampled closed loop). Evaluations are
+model, Lyapunov ``P``, linearised sampled closed loop) on the nominal world,
+and by the sampled-loop radius on every scenario world of every set
+(:func:`scenario_radii`: each training and held-out membrane and plant
+variation). Evaluations are
 summarised per noise seed first (mean over the other scenario axes), then as
 mean and standard deviation over seeds: the "spread".
 """
 
 from __future__ import annotations
 
-from typing import Any
+import math
+from typing import Any, Iterable
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 import jaxforce
@@ -28,26 +33,65 @@ def exact(params: Any) -> Any:
 
 
 def stability(ctrl, params: Any, world) -> dict:
-    """The stability report as a dict (``ok`` included); falls back to the Hurwitz test alone."""
-    report = getattr(jaxforce, "stability_report", None)
-    if report is None:  # the lead's module, before it is exported
-        try:
-            from jaxforce.analysis.stability import stability_report as report  # noqa: PLC0415
-        except ImportError:
-            report = None
-    if report is not None:
-        rep = report(ctrl, params, world)
-        return rep.as_dict()
-    hurwitz = getattr(jaxforce, "hurwitz", None)
-    g = getattr(params, "gains", None)
-    ok = bool(hurwitz(g)) if (hurwitz and g is not None) else None
-    return {"ok": ok, "hurwitz": ok, "notes": ["jaxforce.stability_report not available: Hurwitz test only"]}
+    """The nominal world's stability report (:func:`jaxforce.stability_report`) as a dict, ``ok`` included."""
+    return jaxforce.stability_report(ctrl, params, world).as_dict()
 
 
-def certified(report: dict, radius_max: float = 1.0) -> bool:
-    """The certificate: the stability report is ok and every sampled-loop radius is <= ``radius_max``."""
+CERTIFICATE_VERDICTS = ("property1", "lyapunov", "sampled_loop", "theorem1")
+"""The stability report's verdicts the certificate needs (where they apply). Not ``euler``: the Euler
+discretisation of the continuous error model is an approximation of the loop whose exact discrete-time
+test, the sampled-loop radius of the loop as implemented, is in the certificate; it stays in the report."""
+
+
+def certified(report: dict, radius_max: float = 1.0, scenario_radii: Iterable[dict] = ()) -> bool:
+    """The certificate: no verdict of :data:`CERTIFICATE_VERDICTS` fails in the nominal report, and every
+    sampled-loop radius, the nominal world's and each scenario world's (records of
+    :func:`scenario_radii`), is <= ``radius_max``."""
     radii = [float(r) for r in (report.get("loop_radius") or {}).values()]
-    return bool(report.get("ok")) and all(r <= radius_max for r in radii)
+    radii += [float(rec["max"]) for rec in scenario_radii]
+    verdicts = report.get("verdicts", {})
+    return all(verdicts.get(k) is not False for k in CERTIFICATE_VERDICTS) and all(r <= radius_max for r in radii)
+
+
+def violation(report: dict, radius_max: float = 1.0, scenario_radii: Iterable[dict] = ()) -> float:
+    """How far a point is from the certificate: 0 when :func:`certified`; ``inf`` when a verdict other
+    than the sampled loop fails (Property 1, Lyapunov, Theorem 1); else the worst radius (nominal or
+    scenario world) minus ``radius_max`` (dimensionless), what the barrier and the guard push down."""
+    scenario_radii = list(scenario_radii)
+    if any(report.get("verdicts", {}).get(k) is False for k in CERTIFICATE_VERDICTS if k != "sampled_loop"):
+        return math.inf
+    radii = [float(r) for r in (report.get("loop_radius") or {}).values()]
+    radii += [float(rec["max"]) for rec in scenario_radii]
+    if certified(report, radius_max, scenario_radii):
+        return 0.0
+    # not certified: some radius is >= 1 or above the margin (a positive gap; the tiniest one at r = 1 exactly)
+    return max(max(radii) - radius_max, math.ulp(1.0))
+
+
+def scenario_radii(objective: Objective, params: Any, sc: Scenarios) -> dict:
+    """The certificate on every distinct world of ``sc`` (membrane and plant scales; frequency and
+    noise seed do not enter it), exact sign.
+
+    Returns ``{"forces": [N], "membrane_id": [U], "b_scale": [U], "m_scale": [U], "radius": U x F
+    nested list, "max": float, "worst": {membrane_id, b_scale, m_scale, force}}``, radii dimensionless.
+    """
+    cols = np.stack([np.asarray(a, float) for a in (sc.lam, sc.gamma, sc.nu, sc.b_scale, sc.m_scale)], axis=1)
+    idx = np.sort(np.unique(cols, axis=0, return_index=True)[1])
+    r = np.asarray(_radii_fn(objective)(exact(params), sc.take(jnp.asarray(idx))), dtype=float)
+    r = np.where(np.isfinite(r), r, np.inf)
+    w, f = np.unravel_index(int(np.argmax(r)), r.shape)
+    mid, bs, ms = (np.asarray(a)[idx] for a in (sc.membrane_id, sc.b_scale, sc.m_scale))
+    return {"forces": [float(F) for F in objective.cfg.radius_forces], "membrane_id": mid.tolist(),
+            "b_scale": bs.tolist(), "m_scale": ms.tolist(), "radius": r.tolist(), "max": float(r.max()),
+            "worst": {"membrane_id": int(mid[w]), "b_scale": float(bs[w]), "m_scale": float(ms[w]),
+                      "force": float(objective.cfg.radius_forces[f])}}
+
+
+def _radii_fn(objective: Objective):
+    key = ("radii", id(objective))
+    if key not in _CACHE:
+        _CACHE[key] = (objective, jax.jit(objective.radii))
+    return _CACHE[key][1]
 
 
 def evaluate(objective: Objective, params: Any, sc: Scenarios) -> tuple[float, PerScenario]:
@@ -93,9 +137,16 @@ def by_frequency(per: PerScenario, sc: Scenarios) -> dict:
 
 
 def certify(ctrl, params: Any, world, sets: dict[str, tuple[Objective, Scenarios]]) -> dict:
-    """Stability report plus exact-sign evaluation on each named ``(objective, scenarios)`` set."""
+    """Stability report (nominal ``world``) plus, on each named ``(objective, scenarios)`` set, the
+    exact-sign evaluation and the certificate of every scenario world (:func:`scenario_radii`)."""
     out = {"stability": stability(ctrl, exact(params), world), "sets": {}}
     for name, (objective, sc) in sets.items():
         loss, per = evaluate(objective, params, sc)
-        out["sets"][name] = {"loss": loss, "spread": spread(per, sc), "by_frequency": by_frequency(per, sc)}
+        out["sets"][name] = {"loss": loss, "spread": spread(per, sc), "by_frequency": by_frequency(per, sc),
+                             "radius": scenario_radii(objective, params, sc)}
     return out
+
+
+def record_certified(record: dict, radius_max: float = 1.0) -> bool:
+    """:func:`certified` for a record of :func:`certify`: the nominal report and every set's scenario worlds."""
+    return certified(record["stability"], radius_max, [s["radius"] for s in record["sets"].values()])

@@ -11,13 +11,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", required=True, help="TOML config (tuning/configs/*.toml)")
     p.add_argument("--out", default=None, help="output folder (default: the config's output.dir)")
     p.add_argument("--resume", action="store_true",
-                   help="continue from OUT/checkpoint.npz (an error when there is none)")
+                   help="continue from OUT/checkpoint.npz (same config only; an error when there is none)")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite an output folder that holds another run (its recorded files are deleted first)")
     p.add_argument("--check-grad", action="store_true", help="only compare autodiff with finite differences")
     p.add_argument("--dtype", choices=("float32", "float64"), default=None, help="override the config's dtype")
     p.add_argument("--seed", type=int, default=None,
@@ -31,17 +34,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch-size", type=int, default=None,
                    help="training scenarios per step (integer >= 0; 0 = all); overrides optimizer.batch_size")
     p.add_argument("--estimator", default=None,
-                   help="gradient estimator: pathwise, smoothing, alpha_order, zero_order or trimmed; "
+                   help="gradient estimator: pathwise, smoothing, alpha_order, zero_order, trimmed or windowed; "
                         "overrides optimizer.estimator")
     p.add_argument("--per-scenario", default=None, metavar="AXIS", choices=("membrane",),
                    help="tune one gain set per training membrane, all at once (vmapped); writes "
                         "per_scenario.json/.md and params_<i>.json")
     p.add_argument("--no-baseline", action="store_true", help="skip the derivative-free baseline")
+    p.add_argument("--no-grad-check", action="store_true",
+                   help="skip the report's autodiff-vs-finite-difference check (it compiles the objective again)")
     p.add_argument("--stop-after", type=int, default=None,
                    help="stop after this many steps of this invocation (checkpointed; continue with --resume)")
     p.add_argument("--grad-cost-ratio", type=float, default=None,
                    help="measured gradient/forward cost (from python -m tuning.bench), quoted in the report")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--json", action="store_true", help="print a machine-readable summary (JSON) on stdout; the "
+                   "human-readable lines go to stderr")
 
 
 def _overrides(args) -> dict:
@@ -59,9 +66,30 @@ def _overrides(args) -> dict:
     return o
 
 
+def check_flags(args) -> None:
+    """The flags no config check sees: ranges and combinations (ParameterError, before anything is read)."""
+    import math
+
+    from jaxforce import ParameterError
+
+    if args.stop_after is not None and args.stop_after < 0:
+        raise ParameterError(f"--stop-after = {args.stop_after} is outside the allowed range: an integer >= 0 "
+                             "(0: write the start point's checkpoint and stop)")
+    r = args.grad_cost_ratio
+    if r is not None and not (math.isfinite(r) and r > 0):
+        raise ParameterError(f"--grad-cost-ratio = {r:g} is outside the allowed range (0, inf)")
+    if args.check_grad:
+        extra = [f for f, on in (("--resume", args.resume), ("--force", args.force), ("--per-scenario", args.per_scenario),
+                                 ("--stop-after", args.stop_after is not None)) if on]
+        if extra:
+            raise ParameterError(f"--check-grad only compares autodiff with finite differences and writes no run; "
+                                 f"drop {', '.join(extra)}")
+
+
 def run(args) -> int:
     from . import config
 
+    check_flags(args)
     cfg = config.load(args.config, _overrides(args))  # every check, before any compile
     import jax
 
@@ -83,7 +111,8 @@ def run(args) -> int:
             from jaxforce import ParameterError
 
             raise ParameterError("--per-scenario does not support --resume/--stop-after; allowed: a whole run")
-        rep = pipeline.run_per_scenario(cfg, args.out, by=args.per_scenario, progress=not args.quiet)
+        rep = pipeline.run_per_scenario(cfg, args.out, by=args.per_scenario, progress=not args.quiet,
+                                        force=args.force)
         for i, r in enumerate(rep["rows"]):
             print(f"{i:>3} {r['membrane'][:40]:<40} train {r['train_start']:.4g} -> {r['train_tuned']:.4g}  "
                   f"held-out {r['heldout_start']:.4g} -> {r['heldout_tuned']:.4g}  certified {r['certified']}")
@@ -92,23 +121,38 @@ def run(args) -> int:
     ratio = args.grad_cost_ratio
     if ratio is None:
         ratio = pipeline.measured_grad_cost_ratio(method=pipeline.tuner_gradient_method(cfg))
-    rep = pipeline.run_config(cfg, args.out, resume=args.resume, progress=not args.quiet,
-                              baseline=not args.no_baseline, stop_after=args.stop_after,
+    rep = pipeline.run_config(cfg, args.out, resume=args.resume, force=args.force, progress=not args.quiet,
+                              baseline=not args.no_baseline, grad_check=not args.no_grad_check,
+                              stop_after=args.stop_after,
                               grad_cost_ratio=ratio)
     if rep is None:
         print("stopped early; checkpoint written (continue with --resume)")
         return 0
     c = rep["certification"]
+    log = sys.stderr if args.json else sys.stdout
     for which in [w for w in ("start", "tuned", "baseline") if w in c]:
         for sname, sset in c[which]["sets"].items():
             sp = sset["spread"]
             print(f"{which:>6} {sname:>8}: loss {sset['loss']:.4g}  RMSE {1e3 * sp['rmse']['mean']:.3f} mN  "
                   f"MaxAE {1e3 * sp['maxae']['mean']:.3f} mN (worst {1e3 * sp['maxae_worst']['mean']:.3f})  "
-                  f"certified {c[which].get('certified')}")
+                  f"worst radius {sset['radius']['max']:.4f}  certified {c[which].get('certified')}", file=log)
     if str(rep.get("picked", "")).startswith("start"):
-        print("gradient tuner: no iterate passed the stability certificate; its point is the START point")
-    print(f"recommended (best_params.json): {rep['recommended']}")
+        print("gradient tuner: no iterate passed the stability certificate; its point is the START point", file=log)
+    print(f"recommended (best_params.json): {rep['recommended']}", file=log)
     if rep.get("comparison"):
-        print(rep["comparison"]["verdict"])
-    print(json.dumps({"out": str(args.out or cfg.out_dir), "total_s": round(rep["timing"]["total_s"], 1)}))
+        print(rep["comparison"]["verdict"], file=log)
+    out = str(args.out or cfg.out_dir)
+    if args.json:
+        summary = {"out": out, "recommended": rep["recommended"], "picked": rep.get("picked"),
+                   "total_s": round(rep["timing"]["total_s"], 1),
+                   "points": {w: {"certified": c[w].get("certified"),
+                                  "sets": {n: {"loss": v["loss"], "worst_radius": v["radius"]["max"],
+                                               "rmse_mean": v["spread"]["rmse"]["mean"],
+                                               "maxae_mean": v["spread"]["maxae"]["mean"],
+                                               "not_ok": v["spread"]["not_ok"]} for n, v in c[w]["sets"].items()}}
+                              for w in c},
+                   "verdict": (rep.get("comparison") or {}).get("verdict")}
+        print(json.dumps(summary, indent=2))
+    else:
+        print(json.dumps({"out": out, "total_s": round(rep["timing"]["total_s"], 1)}))
     return 0

@@ -32,7 +32,7 @@ from pathlib import Path
 
 PROBLEMS = {"paper": "tuning/configs/compare/paper.toml", "robust": "tuning/configs/compare/robust.toml",
             "highdim": "tuning/configs/compare/highdim.toml"}
-GRADIENT_METHODS = ("pathwise", "smoothing", "alpha_order", "zero_order", "trimmed")
+GRADIENT_METHODS = ("pathwise", "smoothing", "alpha_order", "zero_order", "trimmed", "windowed")
 METHODS = GRADIENT_METHODS + ("cmaes",)
 # Samples per scenario and step of each sampling estimator (zero_order / alpha_order: antithetic pairs).
 SAMPLES = {"smoothing": 4, "trimmed": 4, "alpha_order": 2, "zero_order": 2}
@@ -67,7 +67,7 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
 
     from . import config as tconfig
     from .baseline import run_baseline
-    from .config import count_scalars, uses_forward_mode
+    from .config import DETERMINISTIC, count_scalars, uses_forward_mode
     from .objective import build_scenarios, make_objective, value_and_grad
     from .optimize import BatchedTuner, Tuner
 
@@ -137,8 +137,8 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
                     "sims_used": finals}
         else:
             ocfg = dataclasses.replace(cfg.optimizer, estimator=m, samples=SAMPLES.get(m, cfg.optimizer.samples),
-                                       smoothing_start=None if m != "pathwise" else cfg.optimizer.smoothing_start,
-                                       smoothing_end=None if m != "pathwise" else cfg.optimizer.smoothing_end)
+                                       smoothing_start=None if m not in DETERMINISTIC else cfg.optimizer.smoothing_start,
+                                       smoothing_end=None if m not in DETERMINISTIC else cfg.optimizer.smoothing_end)
             per = ocfg.sims_per_step(cfg.batch_size())
             iters = B // per
             if iters < 1:
@@ -172,6 +172,8 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
             if m == "alpha_order":
                 info["alpha_mean"] = float(np.mean([r["alpha"] for s in states for r in s.history]))
                 info["fallback_mean"] = float(np.mean([r["fallback"] for s in states for r in s.history]))
+            if m == "windowed":
+                info["windows"] = ocfg.windows
             if m == "trimmed":
                 info["trimmed_mean"] = float(np.mean([r["trimmed"] for s in states for r in s.history]))
         res["final"] = {"train": _q(res["train"][-1]), "heldout": _q(res["heldout"][-1])}

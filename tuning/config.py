@@ -33,6 +33,7 @@ import numpy as np
 
 import jaxforce
 from jaxforce import ParameterError
+from jaxforce.analysis.certificate import FORCES
 from jaxforce.io import read_mapping
 
 from .reparam import Reparam
@@ -62,7 +63,7 @@ class ScenarioConfig:
       membranes: membrane presets (``single_layer``, ``two_layer``).
       n_sampled: extra membranes drawn from the spec's ranges (nu in [1.2, 1.9],
         lambda log-uniform in [5e3, 1e5], gamma = 1.5 a_hc lambda with a_hc
-        log-uniform in [5, 100] s/m), from ``membrane_seed``.
+        uniform in [5, 100] s/m: ``jaxforce.world.TISSUE_BOX``), from ``membrane_seed``.
       membrane_seed: seed of those draws (held-out sets use another one).
       b_scale: plant variations, factors on the plant's ``b`` (controller keeps ``b_hat``).
       m_scale: factors on the plant mass ``m`` (paired with ``b_scale`` element-wise
@@ -134,6 +135,15 @@ class ObjectiveConfig:
       transform: ``none`` or ``log`` (aggregate ``log J_i``: a geometric mean,
         so that a few oscillating scenarios with J ~ 100x the others do not
         dominate the gradient).
+      w_radius: weight of the certificate's barrier (0: off). Added to the
+        aggregated loss: ``w_radius`` times ``jaxforce.radius_barrier(r,
+        radius_max, radius_width)`` of the worst ``r`` over the batch's
+        scenarios and ``radius_forces``, where ``r`` is a scenario's
+        sampled-loop radius (``jaxforce.loop_radius`` in its world) and
+        ``radius_max`` is ``optimizer.radius_max``. Costs one linearisation per scenario and
+        force (about a second of simulated time each).
+      radius_forces: operating forces of the certificate, N, each in (0, 10].
+      radius_width: softness of the barrier, dimensionless (> 0).
     """
 
     w_rmse: float = 1.0
@@ -148,6 +158,9 @@ class ObjectiveConfig:
     cvar_alpha: float = 0.25
     transform: str = "none"
     diverged_penalty: float = 1000.0
+    w_radius: float = 0.0
+    radius_forces: tuple = FORCES
+    radius_width: float = 0.02
 
     def check(self) -> None:
         w = "objective"
@@ -161,6 +174,14 @@ class ObjectiveConfig:
         _check_pos(w, "diverged_penalty", self.diverged_penalty)
         if not 0 < self.cvar_alpha <= 1:
             raise ParameterError(f"objective.cvar_alpha = {self.cvar_alpha!r} must be in (0, 1]")
+        _check_pos(w, "w_radius", self.w_radius, allow_zero=True)
+        _check_pos(w, "radius_width", self.radius_width)
+        forces = self.radius_forces
+        if not isinstance(forces, (list, tuple)) or not forces:
+            raise ParameterError(f"objective.radius_forces = {forces!r} must be a non-empty list of forces in (0, 10] N")
+        for F0 in forces:
+            if isinstance(F0, bool) or not isinstance(F0, (int, float)) or not 0 < F0 <= 10:
+                raise ParameterError(f"objective.radius_forces: {F0!r} must be a force in (0, 10] N")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -204,13 +225,19 @@ class OptimizerConfig:
         variances, with the robustness fallback to zero order), ``zero_order`` (antithetic
         Gaussian perturbations, forward runs only), ``trimmed`` (smoothed pathwise gradients, with
         the scenarios whose gradient norm exceeds ``trim_factor`` x the batch median left out of the
-        step: variance control against the oscillating loops' huge pathwise derivatives).
+        step: variance control against the oscillating loops' huge pathwise derivatives), ``windowed``
+        (truncated gradients, multiple shooting: the pathwise gradient of the same objective computed
+        over ``windows`` short windows, each started from the closed-loop state that a forward run at
+        the current point reached there, so no derivative chains through the whole horizon; biased:
+        it drops the sensitivity of later windows to earlier ones, see :mod:`tuning.estimators`).
       samples: samples per scenario and step for the sampling estimators (``alpha_order`` and
         ``zero_order``: antithetic pairs, each pair 2 runs; ``alpha_order`` needs >= 2).
       alpha_conf: ``alpha_order``'s robustness check: the first-order weight is kept only while
         ``alpha |g1 - g0|`` is within ``alpha_conf`` standard errors of the difference
         (``sqrt(V0 + V1)``), else 0 (zero order alone).
       trim_factor: ``trimmed``: scenarios with gradient norm > trim_factor x median are left out.
+      windows: ``windowed``: number of equal windows the training horizon is cut into (1: the pathwise
+        gradient); it must divide the horizon's control steps (``train.duration / world.Ts``).
       grad_mode: how the ``z``-gradient is computed: ``reverse`` (``jax.grad`` through the
         checkpointed simulation), ``forward`` (``jax.jacfwd``, one tangent per tuned scalar) or
         ``auto`` (forward when at most :data:`FORWARD_MODE_MAX_SCALARS` scalars are tuned, else
@@ -245,6 +272,7 @@ class OptimizerConfig:
     samples: int = 4
     alpha_conf: float = 3.0
     trim_factor: float = 3.0
+    windows: int = 4
     grad_mode: str = "auto"
     eval_every: int = 10
     max_consecutive_errors: int = 1000
@@ -278,7 +306,7 @@ class OptimizerConfig:
         if self.estimator == "alpha_order" and self.samples < 2:
             raise ParameterError(f"optimizer.samples = {self.samples!r} must be >= 2 for estimator 'alpha_order' "
                                  "(the per-scenario variances need two antithetic pairs)")
-        if self.estimator != "pathwise" and self.sigma_start <= 0:
+        if self.estimator not in DETERMINISTIC and self.sigma_start <= 0:
             raise ParameterError(f"optimizer.smoothing_start = {self.sigma_start!r} must be > 0 for estimator "
                                  f"{self.estimator!r} (the std of its Gaussian offsets in z)")
         if self.estimator in ("alpha_order", "zero_order") and self.sigma_end <= 0:
@@ -287,6 +315,9 @@ class OptimizerConfig:
         _check_pos(w, "alpha_conf", self.alpha_conf)
         if not (isinstance(self.trim_factor, (int, float)) and self.trim_factor >= 1):
             raise ParameterError(f"optimizer.trim_factor = {self.trim_factor!r} must be a number >= 1")
+        if isinstance(self.windows, bool) or not isinstance(self.windows, int) or not 1 <= self.windows <= MAX_WINDOWS:
+            raise ParameterError(f"optimizer.windows = {self.windows!r} must be an integer in [1, {MAX_WINDOWS}] "
+                                 "(windows per training horizon of the 'windowed' estimator)")
         _choice(w, "grad_mode", self.grad_mode, ("auto", "reverse", "forward"))
         _check_pos(w, "eval_every", self.eval_every, integer=True, allow_zero=True)
         _check_pos(w, "max_consecutive_errors", self.max_consecutive_errors, integer=True)
@@ -297,33 +328,48 @@ class OptimizerConfig:
         """The smoothing std at the first step (``smoothing_start``; unset: 0 for ``pathwise``, else 0.3)."""
         if self.smoothing_start is not None:
             return float(self.smoothing_start)
-        return 0.0 if self.estimator == "pathwise" else DEFAULT_SMOOTHING[0]
+        return 0.0 if self.estimator in DETERMINISTIC else DEFAULT_SMOOTHING[0]
 
     @property
     def sigma_end(self) -> float:
         if self.smoothing_end is not None:
             return float(self.smoothing_end)
-        return 0.0 if self.estimator == "pathwise" else DEFAULT_SMOOTHING[1]
+        return 0.0 if self.estimator in DETERMINISTIC else DEFAULT_SMOOTHING[1]
 
     @property
     def smooth(self) -> bool:
-        """Whether Gaussian offsets are drawn (a sampling estimator, or ``pathwise`` with legacy smoothing)."""
-        return self.estimator != "pathwise" or self.sigma_start > 0 or self.sigma_end > 0
+        """Whether Gaussian offsets are drawn (a sampling estimator, or ``pathwise`` / ``windowed`` with legacy
+        smoothing: one offset per scenario)."""
+        return self.estimator not in DETERMINISTIC or self.sigma_start > 0 or self.sigma_end > 0
 
     @property
     def n_samples(self) -> int:
         """Offsets per scenario and step (1 for ``pathwise``)."""
-        return 1 if self.estimator == "pathwise" else int(self.samples)
+        return 1 if self.estimator in DETERMINISTIC else int(self.samples)
 
     def sims_per_step(self, batch: int) -> int:
         """Simulations (scenario runs) one step costs: the estimator's runs, plus the guard's."""
-        from .estimators import runs_per_scenario
+        from .estimators import guard_runs_per_scenario, runs_per_scenario
 
-        r = runs_per_scenario(self)
-        return batch * r * (2 if self.guard else 1)
+        return batch * (runs_per_scenario(self) + (guard_runs_per_scenario(self) if self.guard else 0))
 
 
-ESTIMATORS = ("pathwise", "smoothing", "alpha_order", "zero_order", "trimmed")
+ESTIMATORS = ("pathwise", "smoothing", "alpha_order", "zero_order", "trimmed", "windowed")
+DETERMINISTIC = ("pathwise", "windowed")  # no Gaussian offsets unless smoothing_start/end are set
+MAX_WINDOWS = 10_000
+
+
+def window_length(n_steps: int, windows: int) -> int:
+    """Control steps per window of the ``windowed`` estimator: ``n_steps / windows``, which must be an integer.
+
+    Raises :class:`jaxforce.ParameterError` naming ``optimizer.windows``, its value and the allowed values.
+    """
+    if isinstance(windows, bool) or not isinstance(windows, int) or not 1 <= windows <= n_steps or n_steps % windows:
+        divisors = [d for d in range(1, n_steps + 1) if n_steps % d == 0]
+        shown = divisors if len(divisors) <= 16 else divisors[:15] + ["...", divisors[-1]]
+        raise ParameterError(f"optimizer.windows = {windows!r} does not cut the training horizon of {n_steps} control "
+                             f"steps into equal windows; allowed: a divisor of {n_steps}: {shown}")
+    return n_steps // windows
 DEFAULT_SMOOTHING = (0.3, 0.05)  # std of the Gaussian offsets in z (log-gain units), first -> last step
 
 # ``grad_mode = "auto"`` uses forward mode up to this many tuned scalars: its cost grows with the
@@ -490,6 +536,8 @@ def check(cfg: TuneConfig) -> Reparam:
     cfg.heldout.check("heldout")
     cfg.objective.check()
     cfg.optimizer.check()
+    if cfg.optimizer.estimator == "windowed":  # the windows cut the training horizon (as make_objective counts it)
+        window_length(max(1, int(round(cfg.train.duration / jaxforce.world(cfg.train.world).Ts))), cfg.optimizer.windows)
     cfg.baseline.check()
     _check_pos("output", "checkpoint_every", cfg.checkpoint_every, integer=True)
     rp = build_reparam(cfg)
@@ -586,6 +634,8 @@ def load(path: str | Path, overrides: dict | None = None) -> TuneConfig:
     """Read a TOML config; ``overrides`` (nested dict) is merged on top (CLI flags)."""
     p = Path(path)
     data = read_mapping(p, "config")
+    if isinstance(data.get("baseline"), dict):  # checked as written, even where --no-baseline replaces its method
+        _sub(BaselineConfig, data["baseline"], "baseline").check()
     for k, v in (overrides or {}).items():
         if isinstance(v, dict):
             data.setdefault(k, {}).update(v)

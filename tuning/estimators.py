@@ -29,6 +29,25 @@ Gaussian-smoothed version ``L_sigma(z) = aggregate_i E_eps[l_i(z + sigma eps)]``
   exceeds ``trim_factor`` x the batch median left out of the step (their weight is spread over the
   others; the loss still counts them): variance control against the few oscillating loops whose
   pathwise derivative is 1e2-1e4 x the others' and of the wrong sign.
+* ``windowed``: truncated gradients over short horizons from warm-started states (multiple shooting).
+  A forward run at the current ``z`` (no derivative) gives the closed-loop states (plant, amplifier,
+  controller, delay line, detectors; :class:`jaxforce.LoopState`) at the starts of ``K = windows``
+  equal windows of ``W = n_steps / K`` steps; the loss is then differentiated over the K windows, each
+  simulated from its saved start (``stop_gradient``), batched with ``vmap``
+  (:meth:`tuning.objective.Objective.one_windowed`). The window sums are merged as the whole run's:
+  ``RMSE = sqrt(sum_j S_j / sum_j n_j)`` from each window's sum of squared errors ``S_j`` over ``n_j``
+  steps, MaxAE and max F the max of the windows' maxima, so the *value* is the full objective's (to
+  rounding). The *gradient* is that of ``J(merge_j acc_j(z; s_j))`` with the window starts ``s_j`` held
+  fixed: it keeps each window's own sensitivity (including through the controller's adaptive states
+  inside the window) and drops every cross-window term ``d J / d s_j . d s_j / d z`` — biased, by exactly
+  the long-horizon chain ``prod_k d x_{k+1} / d x_k`` that explodes in a chattering or limit-cycling
+  loop (Metz et al. 2021, "Gradients are not all you need"; truncated backpropagation through time).
+  The bias is small when the loop forgets its state within a window (stable, well-damped windows) and
+  large when it does not (slow adaptation, a drift that builds over the horizon). The controller
+  constants that ``controller.init`` derives from the parameters (the feedback's Lyapunov ``P``, ``PB``)
+  keep their derivative in every window (value saved, derivative of ``init``), so ``K = 1`` is
+  ``pathwise``. Deterministic (no offsets unless ``smoothing_start/end`` are set: then one per
+  scenario, as ``pathwise``).
 
 Cost in simulations (scenario runs) per scenario and step: :func:`runs_per_scenario`; the cost in
 forward-run equivalents is measured by ``python -m tuning.compare`` (one step's time over one forward
@@ -44,19 +63,27 @@ import jax.numpy as jnp
 
 from jaxforce.batch import vmap_runs
 
-from .config import OptimizerConfig
+from .config import DETERMINISTIC, OptimizerConfig
 from .objective import Objective, Scenarios, _shift, smoothing_offsets, value_and_grad
 
 PER_SCENARIO = ("alpha_order", "zero_order", "trimmed")
 
 
 def runs_per_scenario(cfg: OptimizerConfig) -> int:
-    """Scenario runs one gradient estimate costs per scenario (the guard costs the same again)."""
+    """Scenario runs one gradient estimate costs per scenario (the guard's: :func:`guard_runs_per_scenario`)."""
     if cfg.estimator == "pathwise":
         return 1
+    if cfg.estimator == "windowed":  # the warm-start run ((K-1)/K of a run, counted as 1) + K windows (1 run)
+        return 1 if int(cfg.windows) == 1 else 2
     if cfg.estimator in ("smoothing", "trimmed"):
         return int(cfg.samples)
     return 2 * int(cfg.samples)  # antithetic pairs
+
+
+def guard_runs_per_scenario(cfg: OptimizerConfig) -> int:
+    """Scenario runs of the guard's re-evaluation per scenario (:func:`candidate_loss`): the estimator's
+    forward runs (the same offsets), one for ``pathwise`` and ``windowed`` (the full objective)."""
+    return 1 if cfg.estimator in DETERMINISTIC else runs_per_scenario(cfg)
 
 
 def offsets(cfg: OptimizerConfig, key, z: dict, n: int, sigma: float) -> dict | None:
@@ -65,7 +92,7 @@ def offsets(cfg: OptimizerConfig, key, z: dict, n: int, sigma: float) -> dict | 
     are those of the legacy smoothing (the same key and shapes)."""
     if not cfg.smooth:
         return None
-    if cfg.estimator == "pathwise":
+    if cfg.estimator in DETERMINISTIC:
         return smoothing_offsets(key, z, n, sigma)
     K = int(cfg.samples)
     flat = smoothing_offsets(key, z, n * K, sigma)
@@ -139,6 +166,33 @@ def _shrink(V, K: int):
     return w * V + (1 - w) * jnp.mean(V)
 
 
+def _barrier(obj: Objective, z: dict, sc: Scenarios, boundary, forward: bool):
+    """``(value, z-gradient)`` of the objective's certificate barrier, if it has one (else ``None``)."""
+    if getattr(getattr(obj, "cfg", None), "w_radius", 0.0) <= 0 or not hasattr(obj, "barrier"):
+        return None
+    (v, _), g = value_and_grad(lambda y: (obj.barrier(obj.params_at(y, boundary), sc), None), forward)(z)
+    return v, g
+
+
+def _windowed(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, boundary, dz: dict | None, forward: bool):
+    """Per-scenario loss, metrics and windowed gradient (leaves ``(n, ...)``): see the module docstring."""
+    K = int(cfg.windows)
+
+    def one(s, d):
+        zd = _shift(z, d)
+        # the warm-start run: states at the window starts at the current point, with no derivative
+        starts = jax.lax.stop_gradient(obj.window_starts(jax.lax.stop_gradient(obj.params_at(zd, boundary)), s, K))
+
+        def f(zz):
+            per = obj.one_windowed(obj.params_at(_shift(zz, d), boundary), s, starts)
+            return obj.scenario_loss(per.J), per
+
+        return value_and_grad(f, forward)(z)
+
+    (f, per), g = vmap_runs(one)(sc, dz)  # scenarios first: dz may be None
+    return f, per, g
+
+
 def estimate(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, boundary, dz: dict | None, sigma,
              forward: bool) -> tuple[Any, Any, dict, dict]:
     """``(batch loss, per-run metrics, gradient estimate, info)`` of estimator ``cfg.estimator`` at ``z``.
@@ -150,6 +204,13 @@ def estimate(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, bound
     e, clip = cfg.estimator, cfg.scenario_clip
     zero = jnp.zeros((), jnp.result_type(float))
     info = {"alpha": zero, "fallback": zero, "trimmed": zero}
+    if e == "windowed":
+        f, per, G = _windowed(cfg, obj, z, sc, boundary, dz, forward)
+        loss, gg = _combine(obj, f, G, clip)
+        bar = _barrier(obj, z, sc, boundary, forward)  # as Objective.loss: the barrier at z (not shifted)
+        if bar is not None:
+            loss, gg = loss + bar[0], {k: v + bar[1][k] for k, v in gg.items()}
+        return loss, per, gg, info
     if e == "pathwise" or (e == "smoothing" and clip <= 0):
         if clip > 0:
             loss, per, g = obj.loss_and_grad(z, sc, boundary, clip, dz, forward)
@@ -212,7 +273,7 @@ def estimate(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, bound
 def candidate_loss(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, boundary, dz: dict | None):
     """The batch loss at ``z`` on the same scenarios, noise and offsets as the estimate (the guard)."""
     e = cfg.estimator
-    if e == "pathwise":
+    if e in DETERMINISTIC:  # windowed: its loss is the full objective's value
         return obj.loss(z, sc, boundary, dz)[0]
     fp, _ = _runs_values(obj, z, sc, boundary, dz)
     if e in ("smoothing", "trimmed"):

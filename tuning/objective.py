@@ -21,6 +21,7 @@ import numpy as np
 import jaxforce
 from jaxforce import SimOptions
 from jaxforce.batch import vmap_runs  # the project's one batch runner (a drop-in for jax.vmap over runs)
+from jaxforce.simulate import initial_state
 
 from .config import ObjectiveConfig, ScenarioConfig
 from .reparam import Reparam, leaf_paths
@@ -62,11 +63,17 @@ class Membranes(NamedTuple):
 
 
 def sample_membranes(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``n`` membranes from the spec's ranges: nu U[1.2, 1.9], lambda log-U[5e3, 1e5], gamma = 1.5 a_hc lambda, a_hc log-U[5, 100]."""
+    """``(lam, gamma, nu)``, each ``(n,)``: ``n`` membranes drawn from :data:`jaxforce.world.TISSUE_BOX`
+    (nu U[1.2, 1.9], lambda log-U[5e3, 1e5] N/m^nu, a_hc U[5, 100] s/m, gamma = 1.5 a_hc lambda)."""
+    from jaxforce.world import TISSUE_BOX
+
     rng = np.random.default_rng(np.random.SeedSequence([seed, 7919]))
-    nu = rng.uniform(1.2, 1.9, n)
-    lam = np.exp(rng.uniform(np.log(5e3), np.log(1e5), n))
-    a_hc = np.exp(rng.uniform(np.log(5.0), np.log(100.0), n))
+
+    def draw(path):
+        lo, hi, log = TISSUE_BOX[path]
+        return np.exp(rng.uniform(np.log(lo), np.log(hi), n)) if log else rng.uniform(lo, hi, n)
+
+    nu, lam, a_hc = draw("membrane.nu"), draw("membrane.lam"), draw("membrane.a_hc")
     return lam, 1.5 * a_hc * lam, nu
 
 
@@ -143,6 +150,8 @@ class Objective:
       cfg: loss terms and aggregation.
       n_steps: control steps per scenario (static).
       checkpoint: ``jax.checkpoint`` the simulator step (memory for reverse mode).
+      radius_max: the certificate's margin (``OptimizerConfig.radius_max``), where the barrier
+        ``cfg.w_radius`` centres (dimensionless).
     """
 
     controller: Any
@@ -151,6 +160,7 @@ class Objective:
     cfg: ObjectiveConfig
     n_steps: int
     checkpoint: bool = True
+    radius_max: float = 1.0
 
     @property
     def options(self) -> SimOptions:
@@ -165,28 +175,122 @@ class Objective:
     def one(self, params: Any, sc: Scenarios) -> PerScenario:
         """One scenario (vmapped over ``sc``)."""
         w = self.world
-        mem = w.membrane.replace(lam=sc.lam, gamma=sc.gamma, nu=sc.nu)
-        plant = w.plant.replace(b=w.plant.b * sc.b_scale, m=w.plant.m * sc.m_scale)
-        world = w.replace(membrane=mem, plant=plant)
+        world = scenario_world(w, sc)
         ref = jaxforce.sinusoid(1.0).replace(freq=sc.freq)
         r = jaxforce.simulate(self.controller, params, world, ref, sc.key, n_steps=self.n_steps,
                               options=self.options, allow_unstable=True)
-        m = jaxforce.from_accumulators(r.acc)
+        return self.per_scenario(r.acc, r.status.code, r.traj)
+
+    def per_scenario(self, acc, code, traj) -> PerScenario:
+        """:class:`PerScenario` of one run from its accumulators, status code and (``pnorm`` only) trajectory."""
+        m = jaxforce.from_accumulators(acc)
         c = self.cfg
         if c.maxae == "pnorm":
-            e = jnp.abs(r.traj.F_d - r.traj.F)
+            e = jnp.abs(traj.F_d - traj.F)
             scale = jax.lax.stop_gradient(jnp.max(e)) + 1e-12  # keeps e^p well scaled
             maxae_s = scale * jnp.mean((e / scale) ** c.p) ** (1.0 / c.p)
         else:
             maxae_s = m.maxae
-        n_eff = jnp.maximum(r.acc.n_effort, 1.0)
+        n_eff = jnp.maximum(acc.n_effort, 1.0)
         effort = (m.effort_nn + m.effort_s) / n_eff
-        duration = self.n_steps * w.Ts
+        duration = self.n_steps * self.world.Ts
         J = MN * (c.w_rmse * m.rmse + c.w_maxae * maxae_s + c.w_overshoot * jax.nn.relu(m.max_F - c.F_limit))
         J = J + c.w_effort * effort + c.w_tv * m.tv_u / duration
-        ok = ~jaxforce.is_diverged(r.status.code)  # a diagnosed run (limit cycle, ...) has complete metrics
+        ok = ~jaxforce.is_diverged(code)  # a diagnosed run (limit cycle, ...) has complete metrics
         J = jnp.where(ok & jnp.isfinite(J), J, c.diverged_penalty)
-        return PerScenario(J, m.rmse, m.maxae, maxae_s, m.max_F, m.tv_u, effort, r.status.code)
+        return PerScenario(J, m.rmse, m.maxae, maxae_s, m.max_F, m.tv_u, effort, code)
+
+    # -- the windowed (multiple-shooting) form of the same objective: tuning.estimators "windowed" ----------
+    def _setup(self, sc: Scenarios) -> tuple[Any, Any, Any]:
+        """``(world, reference, noise)`` of one scenario, the noise ``(n_steps,)`` as ``simulate`` draws it."""
+        world = scenario_world(self.world, sc)
+        ref = jaxforce.sinusoid(1.0).replace(freq=sc.freq)
+        noise = jax.random.normal(sc.key, (self.n_steps,), dtype=jnp.result_type(float))
+        return world, ref, noise
+
+    def window_starts(self, params: Any, sc: Scenarios, windows: int) -> jaxforce.LoopState:
+        """The closed-loop states at the starts of ``windows`` equal windows of one scenario's run at ``params``.
+
+        One forward run of the first ``n_steps - W`` steps (``W = n_steps / windows`` control steps),
+        in segments of ``W`` steps continued from each other (``jaxforce.simulate(init=...)``), no
+        trajectory recorded, no checkpointing. Returns a :class:`jaxforce.LoopState` with leading axis
+        ``windows``: entry ``j`` is the state at step ``j W`` (entry 0: the state at rest). Wrap it in
+        ``jax.lax.stop_gradient`` to use the states as fixed initial conditions.
+        """
+        from .config import window_length
+
+        W = window_length(self.n_steps, windows)
+        world, ref, noise = self._setup(sc)
+        s0 = initial_state(self.controller, params, world)
+        lead = lambda a: jnp.asarray(a)[None]
+        if windows == 1:
+            return jax.tree_util.tree_map(lead, s0)
+        opts = SimOptions(record=False, checkpoint=False)
+
+        def seg(st, _):
+            r = jaxforce.simulate(self.controller, params, world, ref, n_steps=W, options=opts, allow_unstable=True,
+                                  init=st, horizon=self.n_steps, noise=noise)
+            return r.final, r.final
+
+        _, later = jax.lax.scan(seg, s0, None, length=windows - 1)
+        return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([lead(a), b]), s0, later)
+
+    def one_windowed(self, params: Any, sc: Scenarios, starts: jaxforce.LoopState) -> PerScenario:
+        """One scenario's :class:`PerScenario` from K windows, each simulated from its saved start state.
+
+        ``starts``: :meth:`window_starts` (leading axis K). The K windows of ``W = n_steps / K`` steps run
+        batched (``jax.vmap``) from ``starts`` with their sums restarted
+        (:func:`jaxforce.simulate.restart_sums`); their accumulators are merged
+        (:func:`jaxforce.simulate.merge_segments`): the sums of squared errors add over windows, so the
+        RMSE is the whole run's, ``sqrt(sum_j S_j / sum_j n_j)``; MaxAE and max F are the max of the
+        windows' maxima; the status is the last window's (the detectors' state is carried over). With
+        starts from the same parameters the value equals :meth:`one`'s to rounding; only the derivative
+        differs: nothing flows from a window into the next window's initial state.
+
+        One exception keeps the windows exact where the run is not chaotic: the part of the controller
+        state that ``controller.init`` derives from the parameters (the feedback's Lyapunov matrices
+        ``P`` and ``PB = P B`` of the error model, functions of mu, alpha, beta that stay constant over a
+        run) must follow the parameters in every window. Each start's controller state is therefore
+        ``c_j + init(p) - stop_gradient(init(p))``: the saved value ``c_j`` (exactly), with the
+        derivative of ``init``. For a constant leaf that is the pathwise derivative; for an adaptive
+        leaf with a parameter-dependent initial value (``smc.rho0``) it is the sensitivity of an
+        undamped integrator to its initial value; leaves initialised to zero get none. Window 0 then
+        starts from exactly the state at rest of :meth:`one` (``windows = 1`` is the pathwise gradient).
+        """
+        from jaxforce.simulate import merge_segments, restart_sums
+
+        K = int(np.shape(starts.k)[0])
+        W = self.n_steps // K
+        world, ref, noise = self._setup(sc)
+        c0 = self.controller.init(params)
+        ctrl = jax.tree_util.tree_map(lambda c, i: c + (i - jax.lax.stop_gradient(i)), starts.ctrl,
+                                      jax.tree_util.tree_map(lambda i: jnp.broadcast_to(i, (K,) + jnp.shape(i)), c0))
+        st = restart_sums(starts._replace(ctrl=ctrl))
+
+        def window(s):
+            return jaxforce.simulate(self.controller, params, world, ref, n_steps=W, options=self.options,
+                                     allow_unstable=True, init=s, horizon=self.n_steps, noise=noise)
+
+        r = jax.vmap(window)(st)
+        acc = merge_segments(st, r.acc)
+        traj = None if r.traj is None else jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[2:]), r.traj)
+        return self.per_scenario(acc, r.status.code[-1], traj)
+
+    def radii(self, params: Any, sc: Scenarios) -> Any:
+        """The certificate of each scenario: sampled-loop spectral radii ``(N, len(cfg.radius_forces))``
+        of the linearised loop (:func:`jaxforce.loop_radius`) in the scenario's world, at each operating force."""
+        forces = jnp.asarray(self.cfg.radius_forces, dtype=jnp.result_type(float))
+        one = lambda s: jax.vmap(lambda F0: jaxforce.loop_radius(self.controller, params, scenario_world(self.world, s), F0))(forces)
+        return jax.vmap(one)(sc)
+
+    def barrier(self, params: Any, sc: Scenarios) -> Any:
+        """``w_radius`` times :func:`jaxforce.radius_barrier` of the worst radius over the batch's scenarios
+        and forces (0 when off): the certificate fails on the worst world, so that one is pushed down
+        (a mean over worlds would let one unstable world in a hundred cost almost nothing)."""
+        c = self.cfg
+        if c.w_radius <= 0:
+            return jnp.zeros((), jnp.result_type(float))
+        return c.w_radius * jaxforce.radius_barrier(jnp.max(self.radii(params, sc)), self.radius_max, c.radius_width)
 
     def aggregate(self, J):
         c = self.cfg
@@ -209,7 +313,7 @@ class Objective:
             per = vmap_runs(lambda s: self.one(params, s))(sc)
         else:
             per = vmap_runs(lambda d, s: self.one(self.params_at(_shift(z, d), boundary), s))(dz, sc)
-        return self.aggregate(self.scenario_loss(per.J)), per
+        return self.aggregate(self.scenario_loss(per.J)) + self.barrier(self.params_at(z, boundary), sc), per
 
     def loss_and_grad(self, z: dict, sc: Scenarios, boundary, clip, dz: dict | None = None, forward: bool = False
                       ) -> tuple[Any, PerScenario, dict]:
@@ -245,12 +349,23 @@ class Objective:
         safe = jnp.where(norms > 0, norms, 1.0)
         scale = jnp.where((clip > 0) & (norms > clip), clip / safe, 1.0)
         g = {k: jnp.tensordot(w * scale, v, axes=1) for k, v in gi.items()}
+        if self.cfg.w_radius > 0:  # the certificate's barrier, at z itself (not smoothed, not clipped)
+            (lb, _), gb = value_and_grad(lambda y: (self.barrier(self.params_at(y, boundary), sc), None), forward)(z)
+            loss, g = loss + lb, {k: v + gb[k] for k, v in g.items()}
         return loss, per, g
 
     def loss_params(self, params: Any, sc: Scenarios) -> tuple[Any, PerScenario]:
         """The same objective for fixed parameters (e.g. the shipped defaults)."""
         per = vmap_runs(lambda s: self.one(params, s))(sc)
-        return self.aggregate(self.scenario_loss(per.J)), per
+        return self.aggregate(self.scenario_loss(per.J)) + self.barrier(params, sc), per
+
+
+def scenario_world(world: Any, sc: Scenarios) -> Any:
+    """The world of one scenario: ``world`` with the scenario's membrane (``lam``, ``gamma``, ``nu``)
+    and its plant's ``b`` and ``m`` scaled by ``b_scale`` and ``m_scale``."""
+    mem = world.membrane.replace(lam=sc.lam, gamma=sc.gamma, nu=sc.nu)
+    plant = world.plant.replace(b=world.plant.b * sc.b_scale, m=world.plant.m * sc.m_scale)
+    return world.replace(membrane=mem, plant=plant)
 
 
 def value_and_grad(f: Callable, forward: bool = False) -> Callable:
@@ -284,10 +399,11 @@ def smoothing_offsets(key, z: dict, n: int, sigma: float) -> dict:
     return out
 
 
-def make_objective(ctrl, reparam: Reparam, sc: ScenarioConfig, cfg: ObjectiveConfig, *, checkpoint: bool = True) -> Objective:
+def make_objective(ctrl, reparam: Reparam, sc: ScenarioConfig, cfg: ObjectiveConfig, *, checkpoint: bool = True,
+                   radius_max: float = 1.0) -> Objective:
     w = jaxforce.world(sc.world)
     n_steps = max(1, int(round(sc.duration / w.Ts)))
-    return Objective(ctrl, reparam, w, cfg, n_steps, checkpoint)
+    return Objective(ctrl, reparam, w, cfg, n_steps, checkpoint, radius_max)
 
 
 def summarize(per: PerScenario) -> dict:

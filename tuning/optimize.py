@@ -14,7 +14,6 @@ or the new checkpoint, never a torn one.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -97,15 +96,19 @@ class Tuner:
       seed: run seed (minibatches and noise).
       eval_fn: optional ``z -> float`` exact-sign objective on the full training
         set (monitoring curve every ``cfg.eval_every`` steps).
-      constraint: optional ``z -> bool`` checked on every proposed point when
-        ``cfg.guard`` is on (e.g. the stability certificate); a point that fails
-        is rejected like a step that raises the loss.
+      violation: optional ``z -> float``, 0 where ``z`` satisfies a constraint
+        (the stability certificate) and how far it is from it elsewhere;
+        checked on every proposed point when ``cfg.guard`` is on. A point that
+        fails it is rejected like a step that raises the loss, unless the
+        current point fails it by more (a step back towards the constraint
+        from an uncertified start is taken).
     """
 
     def __init__(self, objective: Objective, train: Scenarios, cfg: OptimizerConfig, seed: int,
-                 eval_fn: Callable | None = None, constraint: Callable | None = None):
+                 eval_fn: Callable | None = None, violation: Callable | None = None):
         self.obj, self.train, self.cfg, self.seed = objective, train, cfg, seed
-        self.constraint = constraint
+        self.violation = violation
+        self._violations: dict = {}  # memo: z (as bytes) -> violation; a pure function of z, so resume stays exact
         self.opt = make_optimizer(cfg)
         self.eval_fn = eval_fn
         self.batch_size = train.size if cfg.batch_size in (0, None) or cfg.batch_size >= train.size else cfg.batch_size
@@ -140,6 +143,13 @@ class Tuner:
 
         self._core = step
         self._step = jax.jit(step)
+
+    def violation_at(self, z: dict) -> float:
+        """``violation(z)``, computed once per point."""
+        key = tuple((k, np.asarray(v).tobytes()) for k, v in sorted(z.items()))
+        if key not in self._violations:
+            self._violations[key] = float(self.violation(z))
+        return self._violations[key]
 
     # -- state -------------------------------------------------------------
     def init(self, z0: dict, seed: int | None = None) -> TuneState:
@@ -180,9 +190,10 @@ class Tuner:
         loss = float(loss)
         ok, accept = bool(ok), bool(accept)
         certified = None
-        if certify and self.cfg.guard and ok and accept and self.constraint is not None:
-            certified = bool(self.constraint(z))
-            if not certified:
+        if certify and self.cfg.guard and ok and accept and self.violation is not None:
+            v_new = self.violation_at(z)
+            certified = v_new == 0
+            if not certified and not v_new < self.violation_at(st.z):
                 accept, z = False, st.z
         scale = st.step_scale
         if self.cfg.guard and ok:
@@ -307,11 +318,18 @@ class BatchedTuner:
 
 
 # -- checkpoints ---------------------------------------------------------------
-def fingerprint(config: dict) -> str:
-    """Hash of the parts of a config that change the trajectory of the run."""
+def run_record(config: dict) -> dict:
+    """The entries of a tune config (:meth:`tuning.config.TuneConfig.as_dict`) that change the trajectory
+    of the run: the config of its run folder (:func:`jaxforce.rundir.prepare`) and of its checkpoint."""
     # the baseline does not change the gradient tuner's trajectory (a run with --no-baseline resumes either way)
-    keep = {k: v for k, v in config.items() if k not in ("out_dir", "checkpoint_every", "name", "baseline")}
-    return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    return {k: v for k, v in config.items() if k not in ("out_dir", "checkpoint_every", "name", "baseline")}
+
+
+def fingerprint(config: dict) -> str:
+    """The run folder's config fingerprint (:func:`jaxforce.rundir.fingerprint` of :func:`run_record`)."""
+    from jaxforce import rundir
+
+    return rundir.fingerprint(run_record(config))
 
 
 def save_checkpoint(path: str | os.PathLike, st: TuneState, fp: str) -> None:

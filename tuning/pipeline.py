@@ -20,7 +20,7 @@ import numpy as np
 
 import jaxforce
 from jaxforce import ParameterError
-from jaxforce.io import ensure_writable_dir, manifest, save_params
+from jaxforce.io import manifest, save_params
 
 from . import certify as cert
 from . import gradcheck, report
@@ -28,7 +28,7 @@ from .baseline import run_baseline
 from .bench import FORWARD_MODE, reverse_mode
 from .config import TuneConfig, build_reparam, count_scalars, start_params, uses_forward_mode
 from .objective import Objective, build_scenarios, make_objective
-from .optimize import Tuner, fingerprint, load_checkpoint, save_checkpoint
+from .optimize import Tuner, fingerprint, load_checkpoint, run_record, save_checkpoint
 
 CHECKPOINT = "checkpoint.npz"
 
@@ -55,18 +55,24 @@ def setup(cfg: TuneConfig) -> Setup:
     rp = build_reparam(cfg)
     train, train_mems = build_scenarios(cfg.train)
     heldout, heldout_mems = build_scenarios(cfg.heldout)
-    train_obj = make_objective(ctrl, rp, cfg.train, cfg.objective, checkpoint=True)
-    heldout_obj = make_objective(ctrl, rp, cfg.heldout, cfg.objective, checkpoint=False)
+    rmax = cfg.optimizer.radius_max
+    train_obj = make_objective(ctrl, rp, cfg.train, cfg.objective, checkpoint=True, radius_max=rmax)
+    heldout_obj = make_objective(ctrl, rp, cfg.heldout, cfg.objective, checkpoint=False, radius_max=rmax)
     ev = jax.jit(lambda z, sc: train_obj.loss(z, sc, 0.0)[0])
     eval_train = lambda z: float(ev(z, train))
     world = train_obj.world
-    rmax = cfg.optimizer.radius_max
-    constraint = lambda z: cert.certified(cert.stability(ctrl, cert.exact(rp.to_params(z)), world), rmax)
+
+    def violation(z) -> float:
+        """The guard's certificate (the nominal report, and the radius on every training world): 0 when
+        certified, else how far from it (:func:`tuning.certify.violation`)."""
+        p = cert.exact(rp.to_params(z))
+        return cert.violation(cert.stability(ctrl, p, world), rmax, [cert.scenario_radii(train_obj, p, train)])
+
     # In float32 the stability report is not reliable (Lyapunov residual above its 1e-6 tolerance,
     # sampled-loop radii ~1 from round-off), so the guard uses the loss alone there.
     use_cert = bool(jax.config.jax_enable_x64)
     tuner = Tuner(train_obj, train, cfg.optimizer, cfg.seed, eval_fn=eval_train,
-                  constraint=constraint if use_cert else None)
+                  violation=violation if use_cert else None)
     return Setup(cfg, ctrl, params0, rp, train_obj, heldout_obj, train, heldout, train_mems, heldout_mems,
                  tuner, eval_train)
 
@@ -126,18 +132,20 @@ def check_grad(cfg: TuneConfig, n_scenarios: int = 2, h: float = 1e-4) -> dict:
     }
 
 
-def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bool = False, progress: bool = True,
-               baseline: bool = True, stop_after: int | None = None, grad_check: bool = True,
+def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bool = False, force: bool = False,
+               progress: bool = True, baseline: bool = True, stop_after: int | None = None, grad_check: bool = True,
                grad_cost_ratio: float | None = None) -> dict | None:
-    """Tune, compare, certify and write the report; returns the report dict (None if stopped early)."""
+    """Tune, compare, certify and write the report; returns the report dict (None if stopped early).
+
+    The output folder follows :mod:`jaxforce.rundir` (command ``tune``, config
+    :func:`tuning.optimize.run_record`): ``resume`` continues the recorded
+    ``checkpoint`` part of the same config (an error when there is none),
+    ``force`` overwrites a folder with another config.
+    """
     t_start = time.perf_counter()
-    ck = Path(out_dir or cfg.out_dir) / CHECKPOINT
-    if resume and not ck.exists():
-        raise ParameterError(f"--resume: no checkpoint at {str(ck)!r}; nothing to resume (drop --resume to start "
-                             "fresh, or give the --out folder of the interrupted run)")
-    out = ensure_writable_dir(out_dir or cfg.out_dir)
+    rd = prepare_run(out_dir or cfg.out_dir, cfg, force=force, resume=resume)
+    out, ck, fp = rd.path, rd.path / CHECKPOINT, rd.fingerprint
     s = setup(cfg)
-    fp = fingerprint(cfg.as_dict())
     z0 = s.reparam.init()
     if resume:
         st = load_checkpoint(ck, s.tuner, z0, fp)
@@ -145,6 +153,9 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
             print(f"resuming from {ck} at iteration {st.iteration}")
     else:
         st = s.tuner.init(z0)
+        # The payload is written atomically by the tuner; part_ok also needs the file, so a run killed
+        # before its first checkpoint has nothing to resume.
+        rd = rd.mark_part("checkpoint", fp, [CHECKPOINT])
     t0 = time.perf_counter()
     st = s.tuner.run(st, checkpoint_path=ck, every=cfg.checkpoint_every, fingerprint=fp, progress=progress,
                      stop_after=stop_after)
@@ -158,7 +169,7 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
     cands = {"final": st.z, "best_batch": st.best_z}
     exact_loss = {k: s.eval_train(v) for k, v in cands.items()}
     x64 = bool(jax.config.jax_enable_x64)
-    certified = {k: (bool(s.tuner.constraint(v)) if x64 else None) for k, v in cands.items()}
+    certified = {k: (s.tuner.violation(v) == 0 if x64 else None) for k, v in cands.items()}
     ok = [k for k in cands if (certified[k] or not x64) and math.isfinite(exact_loss[k])]
     pick = min(ok, key=exact_loss.get) if ok else "start (no certified candidate)"
     z_tuned = cands[pick] if ok else z0
@@ -190,19 +201,11 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
         certification["baseline"] = cert.certify(s.ctrl, base_params, world, sets)
         comparison = _compare(st, b, s.eval_train(z0), tune_s, grad_cost_ratio, picked=pick,
                               returned_loss=exact_loss.get(pick, s.eval_train(z0)),
-                              base_ok=(not jax.config.jax_enable_x64) or cert.certified(
-                                  certification["baseline"]["stability"], cfg.optimizer.radius_max),
+                              base_ok=(not jax.config.jax_enable_x64) or cert.record_certified(
+                                  certification["baseline"], cfg.optimizer.radius_max),
                               grad_heldout=certification["tuned"]["sets"]["heldout"]["loss"],
                               base_heldout=certification["baseline"]["sets"]["heldout"]["loss"])
-    stab_table = ""
-    rep_fn = getattr(jaxforce, "stability_report", None)
-    if rep_fn is None:
-        try:
-            from jaxforce.analysis.stability import stability_report as rep_fn  # noqa: PLC0415
-        except ImportError:
-            rep_fn = None
-    if rep_fn is not None:
-        stab_table = rep_fn(s.ctrl, p_tuned, world).table()
+    stab_table = jaxforce.stability_report(s.ctrl, p_tuned, world).table()
     gc = None
     if grad_check and jax.config.jax_enable_x64:
         gc = check_grad(cfg)
@@ -213,7 +216,7 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
     train_loss = {w: c["sets"]["train"]["loss"] for w, c in certification.items()}
     rmax = cfg.optimizer.radius_max
     for c in certification.values():
-        c["certified"] = cert.certified(c["stability"], rmax)
+        c["certified"] = cert.record_certified(c, rmax)
         if not x64:
             c["certified"] = None  # float32: not decidable, see the note in the report
     usable = [w for w, c in certification.items() if (c["certified"] or not x64) and math.isfinite(train_loss[w])]
@@ -224,8 +227,10 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
     if base_params is not None:
         save_params(out / "baseline_params.json", s.ctrl.name, base_params, Ts=s.train_obj.world.Ts,
                     tuned_by=f"jaxforce tune (derivative-free baseline, {cfg.baseline.method})", config=cfg.name)
+    rec_cert = certification[recommended]
     save_params(out / "best_params.json", s.ctrl.name, chosen, Ts=s.train_obj.world.Ts, tuned_by=f"jaxforce tune (recommended: {recommended})",
-                config=cfg.name)
+                config=cfg.name, certified=rec_cert["certified"],
+                worst_radius={n: v["radius"]["max"] for n, v in rec_cert["sets"].items()})
     rep = {
         "name": cfg.name,
         "controller": s.ctrl.name,
@@ -265,7 +270,27 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
         "manifest": manifest(cfg.as_dict(), cfg.seed, fingerprint=fp),
     }
     report.write(rep, out)
+    rd.mark_part("results", fp, [f for f in RESULT_FILES if (out / f).exists()])
     return rep
+
+
+# What a finished run writes next to its checkpoint (recorded in run.json: --force removes them).
+RESULT_FILES = ("report.json", "report.md", "loss.png", "comparison.png", "before_after.png", "gradient_params.json",
+                "baseline_params.json", "best_params.json")
+
+
+def prepare_run(out_dir: str | Path, cfg: TuneConfig, *, force: bool = False, resume: bool = False,
+                command: str = "tune"):
+    """The run folder of a tuning run (:func:`jaxforce.rundir.prepare`, config :func:`run_record`), checked
+    before anything compiles; with ``resume``, there must be a checkpoint of this config to continue."""
+    from jaxforce import rundir
+
+    rd = rundir.prepare(out_dir, run_record(cfg.as_dict()), command=command, force=force, resume=resume)
+    if resume and not rd.part_ok("checkpoint", rd.fingerprint):
+        raise ParameterError(f"--resume: nothing to resume in output folder {str(rd.path)!r} (no {CHECKPOINT} of "
+                             "this config); drop --resume to start fresh, or give the --out folder of the "
+                             "interrupted run")
+    return rd
 
 
 def _compare(st, b: dict, start_loss: float, tune_s: float, ratio: float | None, *, picked: str = "final",
@@ -320,7 +345,7 @@ def _compare(st, b: dict, start_loss: float, tune_s: float, ratio: float | None,
 
 
 def run_per_scenario(cfg: TuneConfig, out_dir: str | Path | None = None, *, by: str = "membrane",
-                     progress: bool = True) -> dict:
+                     progress: bool = True, force: bool = False) -> dict:
     """``jaxforce tune --per-scenario membrane``: one gain set per training membrane, tuned at once
     (:func:`tuning.batched.tune_batched`), each evaluated on its own membrane under the held-out
     frequencies and seeds; writes ``per_scenario.json``/``.md`` and ``params_<i>.json``."""
@@ -329,12 +354,14 @@ def run_per_scenario(cfg: TuneConfig, out_dir: str | Path | None = None, *, by: 
     if by != "membrane":
         raise ParameterError(f"--per-scenario = {by!r}; allowed: ['membrane']")
     t0 = time.perf_counter()
-    out = ensure_writable_dir(out_dir or cfg.out_dir)
+    rd = prepare_run(out_dir or cfg.out_dir, cfg, force=force, command=f"tune --per-scenario {by}")
+    out = rd.path
     problems, names = split_by_membrane(cfg.train)
     res = tune_batched(cfg, problems, progress=progress)
     ctrl, params0 = start_params(cfg)
     rp = build_reparam(cfg)
-    ho_obj = make_objective(ctrl, rp, cfg.heldout, cfg.objective, checkpoint=False)
+    ho_obj = make_objective(ctrl, rp, cfg.heldout, cfg.objective, checkpoint=False,
+                            radius_max=cfg.optimizer.radius_max)
     rows = []
     for i, (r, sc, name) in enumerate(zip(res, problems, names)):
         lam, gamma, nu = (float(np.asarray(a)[0]) for a in (sc.lam, sc.gamma, sc.nu))
@@ -345,7 +372,8 @@ def run_per_scenario(cfg: TuneConfig, out_dir: str | Path | None = None, *, by: 
                      "train_start": r["start_objective"], "train_tuned": r["objective"], "picked": r["picked"],
                      "heldout_start": cert.evaluate(ho_obj, params0, ho)[0],
                      "heldout_tuned": cert.evaluate(ho_obj, r["params"], ho)[0],
-                     "certified": cert.certified(stab, cfg.optimizer.radius_max), "sims": r["sims"],
+                     "certified": cert.certified(stab, cfg.optimizer.radius_max,
+                                                 [cert.scenario_radii(ho_obj, r["params"], ho)]), "sims": r["sims"],
                      "skipped": r["skipped"]})
         save_params(out / f"params_{i}.json", ctrl.name, r["params"], Ts=world.Ts, tuned_by="jaxforce tune --per-scenario membrane",
                     config=cfg.name, membrane=name)
@@ -362,6 +390,8 @@ def run_per_scenario(cfg: TuneConfig, out_dir: str | Path | None = None, *, by: 
         L.append(f"| {i} | {r['membrane']} | {r['train_start']:.4g} | {r['train_tuned']:.4g} | "
                  f"{r['heldout_start']:.4g} | {r['heldout_tuned']:.4g} | {r['certified']} |")
     atomic_write_text(out / "per_scenario.md", "\n".join(L) + "\n")
+    rd.mark_part("results", rd.fingerprint, ["per_scenario.json", "per_scenario.md"]
+                 + [f"params_{i}.json" for i in range(len(rows))])
     return rep
 
 

@@ -22,9 +22,11 @@ against central differences in the tests. It is exact where the dominant
 eigenvalue is simple (a complex pair counts once: both have the same
 modulus and derivative). States the map leaves exactly unchanged
 (constants such as a Bouc-Wen state with zero parameters) would add
-eigenvalues 1: their rows and columns are zeroed, which leaves the other
-eigenvalues unchanged (the matrix is block-triangular in them) and keeps
-every eigenvalue semisimple, so the derivative stays defined.
+eigenvalues 1, and so would states that change but feed nothing back (an
+error integral a controller carries unused): their rows and columns are
+zeroed (:func:`deflate`), which leaves the other eigenvalues unchanged (the
+matrix is block-triangular in them) and keeps every eigenvalue semisimple,
+so the derivative stays defined.
 """
 
 from __future__ import annotations
@@ -48,6 +50,9 @@ from ..world.sensors import Sensors
 
 SETTLE = 3.0
 """Default settling time before the linearisation, s."""
+
+FORCES = (0.02, 0.1, 0.2)
+"""Default operating forces of the certificate, N: the paper reference's trough, middle and peak."""
 
 
 def linear_world(world: World) -> World:
@@ -101,9 +106,18 @@ def loop_jacobian(controller, params, world: World, F0: Array, n_settle: int) ->
 
 
 def deflate(J: Array) -> Array:
-    """``J`` with the rows and columns of constant states (exact identity rows) zeroed."""
+    """``J`` with the rows and columns of states outside the loop zeroed.
+
+    Two kinds of state sit outside the feedback loop and each adds an
+    eigenvalue 1 that says nothing about its stability: a *constant* state
+    (its row is exactly the identity row: nothing changes it) and an *unread*
+    state (its column is exactly the identity column: it changes, but no other
+    state depends on it, e.g. an error integral a controller carries and never
+    uses). Either way ``J`` is block-triangular in that state, so zeroing its
+    row and column removes that eigenvalue 1 and leaves the others unchanged.
+    """
     eye = jnp.eye(J.shape[-1], dtype=J.dtype)
-    keep = ~jnp.all(J == eye, axis=-1)
+    keep = ~jnp.all(J == eye, axis=-1) & ~jnp.all(J == eye, axis=-2)
     return jnp.where(keep[..., :, None] & keep[..., None, :], J, 0.0)
 
 
@@ -111,8 +125,38 @@ def spectral_radius(J: Array) -> Array:
     """``max |eig(J)|`` of a deflated loop matrix; ``inf`` if ``J`` is not finite (gradient-safe)."""
     finite = jnp.all(jnp.isfinite(J))
     Js = jnp.where(finite, J, 0.0)  # double where: no NaN reaches eig or its derivative
-    rho = jnp.max(jnp.abs(jnp.linalg.eigvals(Js))) if J.shape[-1] else jnp.zeros((), J.dtype)
+    rho = _dominant_modulus(Js) if J.shape[-1] else jnp.zeros((), J.dtype)
     return jnp.where(finite, rho, jnp.inf)
+
+
+@jax.custom_jvp
+def _dominant_modulus(J: Array) -> Array:
+    """``max |eig(J)|`` whose derivative uses the dominant eigenpair only.
+
+    The derivative of all eigenvalues (JAX's ``eig`` rule) needs every eigenvector; a loop
+    matrix has repeated (zeroed, delay-line) eigenvalues whose eigenvectors are degenerate, and
+    their NaNs would reach the radius' derivative through the ``max``. Only the dominant one
+    matters: ``d lambda = u^T dJ v / (u^T v)`` with ``v``, ``u`` its right and left eigenvectors,
+    and ``d|lambda| = Re(conj(lambda) d lambda) / |lambda|`` (exact where it is simple; a complex
+    pair has one modulus and one derivative).
+    """
+    return jnp.max(jnp.abs(jnp.linalg.eigvals(J)))
+
+
+@_dominant_modulus.defjvp
+def _dominant_modulus_jvp(primals, tangents):
+    (J,), (dJ,) = primals, tangents
+    w, V = jnp.linalg.eig(J)
+    i = jnp.argmax(jnp.abs(w))
+    lam, v = w[i], V[:, i]
+    wl, U = jnp.linalg.eig(J.T)
+    u = U[:, jnp.argmin(jnp.abs(wl - lam))]
+    dJc = dJ.astype(v.dtype)
+    den = u @ v
+    dlam = (u @ dJc @ v) / jnp.where(den == 0, 1.0, den)
+    r = jnp.abs(lam)
+    dr = jnp.where(r > 0, jnp.real(jnp.conj(lam) * dlam) / jnp.where(r > 0, r, 1.0), 0.0)
+    return r.astype(J.dtype), dr.astype(J.dtype)
 
 
 def linearise(controller, params, world: World, F0, settle: float = SETTLE) -> tuple[Array, Array]:

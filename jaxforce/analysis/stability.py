@@ -39,7 +39,7 @@ from ..controllers.feedback import FeedbackGains, check_hurwitz, error_model, hu
 from ..controllers.lyapunov import solve_lyapunov
 from ..controllers.smc import SMC
 from ..world.presets import World
-from .certificate import SETTLE, linear_part, linearise
+from .certificate import FORCES, SETTLE, linear_part, linearise
 from .metrics import from_accumulators
 
 THEOREM1_MIN_FRACTION = 0.95
@@ -253,7 +253,7 @@ def stability_report(
     params: Any,
     world: World,
     result=None,
-    forces: tuple[float, ...] = (0.02, 0.1, 0.2),
+    forces: tuple[float, ...] = FORCES,
     theorem1_min_fraction: float = THEOREM1_MIN_FRACTION,
 ) -> StabilityReport:
     """Run every check that applies to ``controller``.

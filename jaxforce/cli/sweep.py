@@ -71,7 +71,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true",
                    help="print a machine-readable summary (JSON) on stdout; the human summary goes to stderr")
     p.add_argument("--out", default="runs/sweep", help="output folder (default runs/sweep)")
-    p.add_argument("--no-resume", dest="resume", action="store_false", help="recompute chunks already in --out")
+    r = p.add_mutually_exclusive_group()
+    r.add_argument("--resume", dest="resume", action="store_const", const=True,
+                   help="continue the sweep in --out (same config only); an error when there is nothing to resume "
+                        "(default: continue when there is one, else start)")
+    r.add_argument("--no-resume", dest="resume", action="store_const", const=False,
+                   help="recompute the chunks already in --out (same config only)")
+    p.set_defaults(resume="auto")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite an output folder that holds another run (its recorded files are deleted first)")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.add_argument("--list-params", action="store_true", help="print the sweepable parameter paths and exit")
     p.add_argument("--bench", action="store_true", help="run the throughput / scaling benchmark (python -m jaxforce.sweep.bench)")
@@ -123,9 +131,26 @@ def _overrides(args: argparse.Namespace, sweep) -> dict:
     return ov
 
 
+def check_flags(args: argparse.Namespace) -> None:
+    """Flag ranges and combinations that no config field checks (ParameterError, before JAX starts)."""
+    from ..validation import ParameterError
+
+    dist = [f for f, v in (("--coordinator", args.coordinator), ("--num-processes", args.num_processes),
+                           ("--process-id", args.process_id)) if v is not None]
+    if dist and not args.distributed:
+        raise ParameterError(f"{', '.join(dist)} only apply with --distributed; add --distributed or drop them")
+    if args.num_processes is not None and args.num_processes < 1:
+        raise ParameterError(f"--num-processes = {args.num_processes} is outside the allowed range: an integer >= 1")
+    if args.process_id is not None and not 0 <= args.process_id < (args.num_processes or 2**31):
+        raise ParameterError(f"--process-id = {args.process_id} is outside the allowed range [0, --num-processes - 1]")
+    if args.bench_quick and not args.bench:
+        raise ParameterError("--bench-quick only applies with --bench; add --bench or drop it")
+
+
 def run(args: argparse.Namespace) -> int:
     from ..validation import ParameterError
 
+    check_flags(args)
     if args.bench:
         from ..sweep import bench as sweep_bench
 
@@ -156,6 +181,12 @@ def run(args: argparse.Namespace) -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", sweep.SweepWarning)  # printed below from the plan's notes
         p = sweep.plan(cfg)
+    rd = None
+    if jax.process_index() == 0:  # the writing process applies the run-folder policy, before anything compiles
+        from ..rundir import prepare
+        from ..sweep.run import run_record
+
+        rd = prepare(args.out, run_record(p), command="sweep", force=args.force, resume=args.resume)
     err = sys.stderr
     for note in p.notes:
         print(f"jaxforce sweep: {'' if note.startswith('WARNING') else 'note: '}{note}", file=err)
@@ -164,7 +195,8 @@ def run(args: argparse.Namespace) -> int:
         f"chunks of {p.chunk_size} over {p.n_devices} device(s) {[str(d) for d in jax.devices()]}, {cfg.dtype}",
         file=err,
     )
-    r = sweep.run_sweep(p, args.out, resume=args.resume, progress=args.progress)
+    r = sweep.run_sweep(p, rd if rd is not None else args.out, resume=args.resume is not False,
+                        progress=args.progress)
     if jax.process_index() != 0:  # process 0 writes the files and reports
         return 0
     human = sys.stderr if args.json else sys.stdout

@@ -199,6 +199,11 @@ def config_from_dict(data: dict, where: str = "config", **overrides: Any) -> Swe
         if sample:
             raise ParameterError(f"{where}: unknown key(s) in [sample]: {sorted(sample)}; allowed: method, n, ranges")
     params = data.pop("params", None)
+    if params is not None and not isinstance(params, dict):
+        raise ParameterError(f"{where}: [params] = {params!r} must be a table of controller = \"parameter file\"")
+    for k, v in (params or {}).items():
+        if not isinstance(v, str) or not v:
+            raise ParameterError(f"{where}: params.{k} = {v!r} must be the path of a parameter file (a string)")
     if params:
         kw["params_files"] = tuple((str(k), str(v)) for k, v in params.items())
     inner = {"grid", "ranges", "params_files", "sampler", "n_samples"}

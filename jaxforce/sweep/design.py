@@ -41,14 +41,15 @@ def number(where: str, value: Any, text: bool = False) -> float:
 
 
 def count(where: str, value: Any) -> int:
-    """``value`` as a number of points, an integer >= 1 (``8.0`` accepted)."""
+    """``value`` as a number of points, an integer in ``[1, MAX_POINTS]`` (``8.0`` accepted)."""
     if isinstance(value, float) and value.is_integer():
         value = int(value)
     if isinstance(value, str):  # a CLI argument
         x = number(where, value, text=True)
         value = int(x) if x.is_integer() else value
-    if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
-        raise ParameterError(f"{where} = {value!r}: the number of points must be an integer >= 1")
+    if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or not 1 <= value <= MAX_POINTS:
+        raise ParameterError(f"{where} = {value!r}: the number of points must be an integer in the allowed "
+                             f"range [1, {MAX_POINTS:.0e}]")
     return int(value)
 
 

@@ -81,8 +81,12 @@ def load_controllers(cfg: SweepConfig) -> tuple[tuple[str, Any, Any], ...]:
     return tuple(out)
 
 
-def _check_points(design: Design, targets, world, reference, ctrls, x0) -> None:
-    """Range-check the design by building concrete objects at the extreme points of every axis."""
+def _check_points(design: Design, targets, world, reference, ctrls, x0, duration: float) -> None:
+    """Range-check the design by building concrete objects at the extreme points of every axis, each with a
+    start inside the stage travel and a reference that is not 0 N everywhere (``duration``, s)."""
+    from ..reference import check_nonzero
+    from ..world.presets import check_start
+
     T.check_limits(targets, design.values)
     names = [t.name for t in targets]
     if "membrane.a_hc" in names and "membrane.gamma" in names:
@@ -94,7 +98,9 @@ def _check_points(design: Design, targets, world, reference, ctrls, x0) -> None:
         row = [np.float64(v) for v in design.values[i]]
         for name, _, params in ctrls:
             try:
-                T.apply_point(targets, row, world, params, reference, x0)
+                w, _, r, x = T.apply_point(targets, row, world, params, reference, x0)
+                check_start(w, x)
+                check_nonzero(r, duration, float(w.Ts))
             except ParameterError as exc:
                 point = ", ".join(f"{t.name}={v:g}" for t, v in zip(targets, row))
                 raise ParameterError(f"sweep point ({point}) for {name!r}: {exc}") from None
@@ -147,7 +153,7 @@ def plan(config: SweepConfig, *, n_devices: int | None = None) -> SweepPlan:
     memory.check_table(design.n, len(ctrls))
     params_by = {n: p for n, _, p in ctrls}
     targets = tuple(T.resolve(n, world, reference, params_by) for n in design.names)
-    _check_points(design, targets, world, reference, ctrls, cfg.x0)
+    _check_points(design, targets, world, reference, ctrls, cfg.x0, cfg.duration)
     names = [t.name for t in targets]
     if cfg.heatmap is not None:
         for h in cfg.heatmap:

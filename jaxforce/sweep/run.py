@@ -7,7 +7,10 @@ last chunk is padded by repeating its last point, so every chunk has one shape
 and compiles once; the compiled runner is cached on everything but the design
 values. With an output folder every chunk is written atomically together with
 a fingerprint of the sweep; a rerun reuses the chunks whose fingerprint
-matches.
+matches. Given a :class:`jaxforce.rundir.RunDir` (``jaxforce sweep`` prepares
+one with :func:`run_record`, so the one overwrite and resume policy of
+:mod:`jaxforce.rundir` applies), every chunk is also recorded as a part of the
+run folder, and only recorded chunks are reused.
 """
 
 from __future__ import annotations
@@ -24,6 +27,8 @@ import numpy as np
 
 from .._pytree import to_dict
 from ..io import atomic_savez
+from ..rundir import RunDir
+from ..rundir import fingerprint as config_fingerprint
 from .config import METRIC_FIELDS, SweepConfig
 from .plan import SweepPlan, plan
 from .targets import apply_point
@@ -48,6 +53,28 @@ def _hash(blob: dict, *arrays: np.ndarray) -> str:
 def fingerprint(p: SweepPlan, name: str, params: Any) -> str:
     """Hash of everything that determines a controller's chunk results (design values and seeds included)."""
     return _hash(_blob(p, name, params), p.design.values, p.design.seeds)
+
+
+# SweepConfig fields that change no simulated number: chunking, memory, the pass criterion, the plots.
+_NOT_RECORDED = ("chunk_size", "memory_limit", "too_large", "metric", "threshold", "cvar_alpha", "heatmap",
+                 "heatmap_metric", "formats", "dpi", "params_files")
+
+
+def run_record(p: SweepPlan) -> dict:
+    """The config of a sweep's run folder (:func:`jaxforce.rundir.prepare`): what its chunks depend on.
+
+    The sweep config less :data:`_NOT_RECORDED` (so a new threshold or plot format reuses the chunks),
+    each controller's parameter values (not the file they came from), and each controller's chunk
+    fingerprint (:func:`fingerprint`: the resolved world, reference, design values and seeds).
+    """
+    cfg = {k: v for k, v in p.config.as_dict().items() if k not in _NOT_RECORDED}
+    return {"config": cfg, "params": {n: to_dict(prm) for n, _, prm in p.controllers},
+            "resolved_fingerprint": {n: fingerprint(p, n, prm) for n, _, prm in p.controllers}}
+
+
+def part_name(name: str, start: int, stop: int) -> str:
+    """The run-folder part of controller ``name``'s chunk of points ``[start, stop)``."""
+    return f"chunk-{name}-{start:09d}-{stop:09d}"
 
 
 def point_function(p: SweepPlan, ctrl: Any, params: Any):
@@ -164,10 +191,14 @@ def _progress(enabled: bool, total: int, desc: str):
     return _Null()
 
 
-def _resumable(out: Path, name: str, fp: str, bounds) -> dict[int, dict]:
+def _resumable(out: Path, name: str, fp: str, bounds, rd: RunDir | None = None) -> dict[int, dict]:
     import jax
 
-    done = {s: got for s, e in bounds if (got := load_chunk(chunk_path(out, name, s, e), fp, e - s)) is not None}
+    def ok(s: int, e: int) -> bool:  # with a run folder: recorded there as well
+        return rd is None or rd.part_ok(part_name(name, s, e), fp)
+
+    done = {s: got for s, e in bounds
+            if ok(s, e) and (got := load_chunk(chunk_path(out, name, s, e), fp, e - s)) is not None}
     if jax.process_count() > 1:
         # Process 0 decides, so that every process skips the same chunks; a process that
         # cannot see a skipped chunk's file holds placeholders (only process 0 writes).
@@ -178,15 +209,17 @@ def _resumable(out: Path, name: str, fp: str, bounds) -> dict[int, dict]:
     return done
 
 
-def run_sweep(config: SweepConfig | SweepPlan, out_dir: str | os.PathLike | None = None, *, resume: bool = True,
-              progress: bool = True, write_outputs: bool = True) -> SweepResult:
+def run_sweep(config: SweepConfig | SweepPlan, out_dir: str | os.PathLike | RunDir | None = None, *,
+              resume: bool = True, progress: bool = True, write_outputs: bool = True) -> SweepResult:
     """Run a sweep chunk by chunk.
 
     Args:
       config: a :class:`SweepConfig` (validated by :func:`plan`) or a plan.
       out_dir: folder for chunk files and outputs (:func:`jaxforce.sweep.write_outputs_to`);
-        ``None`` keeps everything in memory.
-      resume: reuse chunk files of the same sweep found in ``out_dir``.
+        ``None`` keeps everything in memory. A :class:`jaxforce.rundir.RunDir` prepared with
+        :func:`run_record` of this plan records every chunk and the outputs as its parts.
+      resume: reuse chunk files of the same sweep found in ``out_dir`` (with a ``RunDir``: the
+        chunks it records; whether it continues an earlier run was decided by ``prepare``).
       progress: a tqdm bar per controller with throughput.
       write_outputs: write table, summary, plots and manifest (chunks are
         always written when ``out_dir`` is given).
@@ -200,7 +233,8 @@ def run_sweep(config: SweepConfig | SweepPlan, out_dir: str | os.PathLike | None
 
     p = config if isinstance(config, SweepPlan) else plan(config)
     lead = jax.process_index() == 0
-    out = ensure_writable_dir(out_dir) if out_dir is not None else None
+    rd = out_dir if isinstance(out_dir, RunDir) else None
+    out = rd.path if rd is not None else ensure_writable_dir(out_dir) if out_dir is not None else None
     design, B = p.design, p.chunk_size
     bounds = [(s, min(s + B, design.n)) for s in range(0, design.n, B)]
     results: dict[str, dict[str, np.ndarray]] = {}
@@ -209,7 +243,7 @@ def run_sweep(config: SweepConfig | SweepPlan, out_dir: str | os.PathLike | None
     mem: dict = {}
     for name, ctrl, params in p.controllers:
         fp = fingerprint(p, name, params)
-        done = _resumable(out, name, fp, bounds) if out is not None and resume else {}
+        done = _resumable(out, name, fp, bounds, rd) if out is not None and (resume or rd is not None) else {}
         run = None
         parts = []
         bar = _progress(progress and lead, total=design.n, desc=f"sweep {name}")
@@ -233,6 +267,8 @@ def run_sweep(config: SweepConfig | SweepPlan, out_dir: str | os.PathLike | None
             run_s += time.perf_counter() - t0
             if out is not None and lead:
                 atomic_savez(chunk_path(out, name, s, e), **res, fingerprint=np.array(fp))
+                if rd is not None:  # recorded after the atomic write: a kill in between recomputes it
+                    rd = rd.mark_part(part_name(name, s, e), fp, [chunk_path(out, name, s, e)])
             parts.append(res)
             n_comp += 1
             n_sim += e - s
@@ -246,4 +282,6 @@ def run_sweep(config: SweepConfig | SweepPlan, out_dir: str | os.PathLike | None
     r = SweepResult(table, summary, p, n_comp, n_reuse, compile_s, run_s, mem, out, n_sim)
     if out is not None and write_outputs and lead:
         r.files = write_outputs_to(r, out)
+        if rd is not None:
+            rd.mark_part("outputs", config_fingerprint({"run": rd.fingerprint, **p.config.as_dict()}), r.files)
     return r

@@ -102,8 +102,10 @@ def check_start(w: World, x0) -> None:
 
 TISSUE_BOX: dict[str, tuple[float, float, bool]] = {
     "membrane.lam": (5e3, 1e5, True),
-    "membrane.a_hc": (5.0, 100.0, True),
+    "membrane.a_hc": (5.0, 100.0, False),
     "membrane.nu": (1.2, 1.9, False),
 }
-"""The spec's plausible tissue ranges, ``path: (lo, hi, log-uniform)``: stiffness ``lam`` in N/m^nu,
-Hunt-Crossley damping ratio ``a_hc`` in s/m (``gamma = 1.5 a_hc lam``), exponent ``nu`` (docs/model.md)."""
+"""The spec's plausible tissue ranges, ``path: (lo, hi, log-uniform)``: stiffness ``lam`` in N/m^nu
+(log-uniform), Hunt-Crossley damping ratio ``a_hc`` in s/m (``gamma = 1.5 a_hc lam``, uniform), exponent
+``nu`` (uniform) (docs/model.md). The one definition of the box: the robust tuner's membrane sampler
+(``tuning.objective.sample_membranes``) and the box pass rate (``tuning.tissue.box``) both draw from it."""

@@ -142,3 +142,47 @@ def test_unknown_files_and_names(tmp_path, capsys):
     clear_error(capsys, ["export", "--params", str(tmp_path / "missing.json")], "missing.json")
     clear_error(capsys, sim(tmp_path, "--controller", "lqr"), "lqr")
     clear_error(capsys, ["simulate", "--bogus"], "--bogus")
+
+
+def test_unknown_keys_in_files(tmp_path, capsys, files):
+    good, write = files
+    doc = json.loads(good.read_text())
+    p = write("p.json", {**doc, "unit": {"gains.mu": "-"}})  # a misspelt `units` would skip the unit check
+    line = clear_error(capsys, sim(tmp_path, "--params", p), "'unit'")
+    assert "allowed" in line
+    clear_error(capsys, ["export", "--params", p], "'unit'")
+    cfg = write("s.toml", '[params]\nproposed = 5\n[grid]\n"membrane.nu" = [1.3, 1.7, 2]\n', raw=True)
+    clear_error(capsys, ["sweep", "--host-devices", "1", "--config", cfg, "--out", str(tmp_path / "s")], "params.proposed = 5")
+    tune = write("t.toml", open("tuning/configs/tiny.toml").read().replace('method = "cmaes"', 'method = "annealing"'),
+                 raw=True)
+    # checked as written, even where --no-baseline replaces the method
+    clear_error(capsys, ["tune", "--config", tune, "--no-baseline", "--out", str(tmp_path / "t")], "baseline.method")
+
+
+def test_huge_sizes(tmp_path, capsys):
+    line = clear_error(capsys, ["sweep", "--host-devices", "1", "--grid", "membrane.nu=1.3:1.7:1000000000",
+                                "--out", str(tmp_path / "s")], "membrane.nu")
+    assert "[1, 1e+08]" in line
+    clear_error(capsys, ["sweep", "--host-devices", "1", "--lhs", "1e12", "--range", "membrane.nu=1.2:1.9",
+                         "--out", str(tmp_path / "s")], "--lhs")
+
+
+def test_inconsistent_flags_sweep_and_tune(tmp_path, capsys):
+    sweep = ["sweep", "--host-devices", "1", "--grid", "membrane.nu=1.3,1.7", "--out", str(tmp_path / "s")]
+    clear_error(capsys, sweep + ["--coordinator", "localhost:1234"], "--distributed")
+    clear_error(capsys, sweep + ["--bench-quick"], "--bench")
+    tune = ["tune", "--config", "tuning/configs/tiny.toml", "--out", str(tmp_path / "t")]
+    clear_error(capsys, tune + ["--check-grad", "--resume"], "--check-grad")
+    clear_error(capsys, tune + ["--stop-after", "-1"], "--stop-after")
+    clear_error(capsys, tune + ["--grad-cost-ratio", "nan"], "--grad-cost-ratio")
+    assert not (tmp_path / "s").exists() and not (tmp_path / "t").exists()
+
+
+def test_degenerate_physical_input_sweep(tmp_path, capsys):
+    sweep = ["sweep", "--host-devices", "1", "--duration", "0.05", "--grid", "membrane.nu=1.3,1.7",
+             "--out", str(tmp_path / "s")]
+    assert "stage travel" in clear_error(capsys, sweep + ["--x0", "0.5"], "x0 = 0.5")
+    clear_error(capsys, sweep + ["--freq", "0"], "freq")
+    # a swept frequency reaching 0 Hz without preload: the extreme point is refused
+    clear_error(capsys, sweep[:5] + ["--grid", "reference.freq=0,0.5", "--out", str(tmp_path / "s")], "freq")
+    assert not (tmp_path / "s").exists()

@@ -1,4 +1,5 @@
 import json
+import math
 import os
 import stat
 
@@ -135,3 +136,17 @@ def test_every_option_has_help(cmd):
     sub = parser._subparsers._group_actions[0].choices[cmd]
     missing = [a.option_strings or a.dest for a in sub._actions if not a.help]
     assert not missing
+
+
+def test_tune_json_summary_on_stdout(tmp_path, capsys):
+    out = tmp_path / "t"
+    argv = ["tune", "--config", "tuning/configs/tiny.toml", "--quiet", "--no-baseline", "--no-grad-check",
+            "--iterations", "2", "--out", str(out), "--json", "--grad-cost-ratio", "4"]
+    assert main(argv) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["out"] == str(out) and doc["recommended"] in ("start", "tuned")
+    for w in ("start", "tuned"):
+        for s in ("train", "heldout"):
+            v = doc["points"][w]["sets"][s]
+            assert math.isfinite(v["loss"]) and 0 < v["worst_radius"] < 1.0
+    assert (out / "best_params.json").is_file()

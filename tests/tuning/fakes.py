@@ -73,6 +73,13 @@ class Fake:
         z0 = jnp.zeros_like(J)
         return PerScenario(J, z0, z0, z0, z0, z0, z0, jnp.zeros((), jnp.int32))
 
+    def window_starts(self, params, s: Sc, windows: int):
+        """No time axis: nothing to warm-start (the ``windowed`` estimator is ``pathwise`` here)."""
+        return jnp.zeros((windows,))
+
+    def one_windowed(self, params, s: Sc, starts) -> PerScenario:
+        return self.one(params, s)
+
     def scenario_loss(self, J):
         return J
 

@@ -124,7 +124,7 @@ def test_resume_without_a_checkpoint_is_exit_2(tmp_path, capsys):
 
     assert main(["tune", "--config", "tuning/configs/tiny.toml", "--out", str(tmp_path / "none"), "--resume"]) == 2
     err = capsys.readouterr().err
-    assert "--resume: no checkpoint" in err and "nothing to resume" in err
+    assert "--resume: nothing to resume" in err and "none" in err
     assert not (tmp_path / "none").exists()  # nothing left behind that looks like a result
 
 

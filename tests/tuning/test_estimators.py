@@ -92,9 +92,15 @@ def test_resume_is_exact_for_every_estimator(name, tmp_path):
     obj, sc = Fake(), scenarios(4, 3)
     z0 = {"a": jnp.asarray(0.0), "b": jnp.asarray([0.0, 0.0])}
     tu = _tuner(name, obj, sc, batch_size=3)
+    full = _assert_resume_exact(tu, z0, tmp_path / "checkpoint.npz")
+    assert full.sims == 5 * tu.cfg.sims_per_step(3)
+
+
+def _assert_resume_exact(tu, z0, ck):
+    """Run ``tu`` whole, then stopped after 3 steps (checkpoint every 2) and resumed: bit-identical; the whole run."""
     full = tu.run(tu.init(z0), progress=False)
-    ck = tmp_path / "checkpoint.npz"
-    tu.run(tu.init(z0), progress=False, checkpoint_path=ck, every=2, stop_after=3)
+    part = tu.run(tu.init(z0), progress=False, checkpoint_path=ck, every=2, stop_after=3)
+    assert part.iteration == 3
     resumed = load_checkpoint(ck, tu, z0, fp="")
     assert resumed.iteration == 2
     done = tu.run(resumed, progress=False)
@@ -102,7 +108,7 @@ def test_resume_is_exact_for_every_estimator(name, tmp_path):
     assert_tree_allclose(done.opt_state, full.opt_state, rtol=0, atol=0)
     strip = lambda h: [{k: v for k, v in r.items() if k != "wall_s"} for r in h]
     assert strip(done.history) == strip(full.history)
-    assert full.sims == 5 * tu.cfg.sims_per_step(3)
+    return full
 
 
 @pytest.mark.parametrize("name", ESTIMATORS)
@@ -134,3 +140,131 @@ def test_estimator_config_errors():
     c = OptimizerConfig(estimator="alpha_order", samples=3, guard=True)
     assert (c.sigma_start, c.sigma_end) == (0.3, 0.05) and c.sims_per_step(10) == 10 * 6 * 2
     assert dataclasses.replace(c, estimator="smoothing").sims_per_step(10) == 10 * 3 * 2
+
+
+# -- windowed (multiple-shooting) gradients on the simulator ------------------------------------------
+GAINS = ["gains.mu", "gains.alpha", "gains.beta", "rbf.kappa", "smc.rho", "smc.theta"]
+
+
+@pytest.fixture(scope="module")
+def small():
+    """Two scenarios of 0.2 s (200 control steps), the six gains: objective, scenarios, start z."""
+    from tuning import config as tconfig
+    from tuning.objective import build_scenarios, make_objective
+
+    cfg = tconfig.from_dict({
+        "tune": {"params": GAINS},
+        "train": {"freqs": [0.5, 1.0], "duration": 0.2, "seeds": [0]},
+        "heldout": {"freqs": [1.0], "duration": 0.2, "membranes": ["two_layer"], "n_sampled": 0, "seeds": [100]},
+        "optimizer": {"estimator": "windowed", "windows": 4, "iterations": 4, "lr": 0.1, "eval_every": 0,
+                      "guard": True},
+        "baseline": {"method": "none"},
+    })
+    ctrl, _ = tconfig.start_params(cfg)
+    rp = tconfig.build_reparam(cfg)
+    obj = make_objective(ctrl, rp, cfg.train, cfg.objective)
+    sc, _ = build_scenarios(cfg.train)
+    z = {k: jnp.asarray(v) for k, v in rp.init().items()}
+    return cfg, obj, sc, z
+
+
+def _flat(g):
+    return np.concatenate([np.ravel(np.asarray(g[k])) for k in sorted(g)])
+
+
+def test_windowed_with_one_window_is_pathwise(small):
+    cfg, obj, sc, z = small
+    b = jnp.asarray(cfg.optimizer.boundary_start)
+    one = dataclasses.replace(cfg.optimizer, windows=1)
+    lw, _, gw, _ = jax.jit(lambda z_: estimators.estimate(one, obj, z_, sc, b, None, 0.0, True))(z)
+    pw = dataclasses.replace(cfg.optimizer, estimator="pathwise")
+    lp, _, gp, _ = jax.jit(lambda z_: estimators.estimate(pw, obj, z_, sc, b, None, 0.0, True))(z)
+    assert float(lw) == pytest.approx(float(lp), rel=1e-12)
+    np.testing.assert_allclose(_flat(gw), _flat(gp), rtol=1e-9, atol=1e-12 * np.abs(_flat(gp)).max())
+    assert estimators.runs_per_scenario(one) == 1 and estimators.runs_per_scenario(cfg.optimizer) == 2
+
+
+def test_windowed_is_the_gradient_of_the_windowed_objective(small):
+    # The estimate equals jax.grad of the windowed objective written out here with jaxforce.simulate alone:
+    # the window starts from one run at z split into K segments, held fixed; per scenario RMSE from the
+    # windows' summed squared errors, MaxAE the max of their maxima; the value is the full objective's.
+    import jaxforce as jf
+    from jaxforce.simulate import restart_sums
+    from tuning.objective import MN, scenario_world
+
+    cfg, obj, sc, z = small
+    K, n = cfg.optimizer.windows, obj.n_steps
+    W = n // K
+    b = jnp.asarray(cfg.optimizer.boundary_start)
+    loss, per, g, _ = jax.jit(lambda z_: estimators.estimate(cfg.optimizer, obj, z_, sc, b, None, 0.0, True))(z)
+    full, per_full = obj.loss(z, sc, b)
+    assert float(loss) == pytest.approx(float(full), rel=1e-10)
+    np.testing.assert_allclose(np.asarray(per.rmse), np.asarray(per_full.rmse), rtol=1e-10)
+    np.testing.assert_allclose(np.asarray(per.maxae), np.asarray(per_full.maxae), rtol=1e-12)
+
+    def scen(i):
+        s = sc.take(i)
+        world = scenario_world(obj.world, s)
+        ref = jf.sinusoid(1.0).replace(freq=s.freq)
+        noise = jax.random.normal(s.key, (n,))
+        return world, ref, noise
+
+    def run(params, i, init, steps):
+        world, ref, noise = scen(i)
+        return jf.simulate(obj.controller, params, world, ref, n_steps=steps, init=init, horizon=n, noise=noise,
+                           options=jf.SimOptions(record=False), allow_unstable=True)
+
+    p0 = obj.params_at(z, b)
+    starts = []
+    for i in range(sc.size):  # entry 0: the run starts at rest (no init)
+        st, r = [None], None
+        for _ in range(1, K):
+            r = run(p0, i, None if r is None else r.final, W)
+            st.append(jax.lax.stop_gradient(r.final))
+        starts.append(st)
+
+    def windowed(z_):
+        params = obj.params_at(z_, b)
+        c0 = obj.controller.init(params)  # the parameter-derived controller constants (P, PB) follow z in every window
+        follow = lambda st: st._replace(ctrl=jax.tree_util.tree_map(lambda c, i: c + i - jax.lax.stop_gradient(i),
+                                                                    st.ctrl, c0))
+        Js = []
+        for i in range(sc.size):
+            accs = [run(params, i, None if j == 0 else restart_sums(follow(starts[i][j])), W).acc for j in range(K)]
+            n_j = [accs[0].n] + [a.n - starts[i][j].acc.n for j, a in enumerate(accs) if j > 0]
+            rmse = jnp.sqrt(sum(a.sum_e2 for a in accs) / sum(n_j))
+            maxae = jnp.max(jnp.stack([a.max_abs_e for a in accs]))
+            Js.append(MN * (rmse + maxae))
+        return jnp.mean(jnp.stack(Js))
+
+    assert float(windowed(z)) == pytest.approx(float(full), rel=1e-10)
+    want = jax.grad(windowed)(z)
+    np.testing.assert_allclose(_flat(g), _flat(want), rtol=1e-7, atol=1e-10 * np.abs(_flat(want)).max())
+    # the bias is real: the cross-window terms are missing from the estimate
+    pw = dataclasses.replace(cfg.optimizer, estimator="pathwise")
+    gp = jax.jit(lambda z_: estimators.estimate(pw, obj, z_, sc, b, None, 0.0, True))(z)[2]
+    assert not np.allclose(_flat(g), _flat(gp), rtol=1e-3)
+
+
+def test_windowed_resume_is_exact_on_the_simulator(small, tmp_path):
+    cfg, obj, sc, z = small
+    tu = Tuner(obj, sc, cfg.optimizer, seed=0)
+    full = _assert_resume_exact(tu, z, tmp_path / "checkpoint.npz")
+    assert full.n_skipped == 0
+    assert full.sims == 4 * (2 + 1) * sc.size  # 4 steps x (warm start + windows + the guard's forward run)
+    assert tu.n_traces == 1
+
+
+def test_windowed_config_errors():
+    from tuning import config as tconfig
+
+    with pytest.raises(ParameterError, match=r"optimizer.windows = 0 must be an integer in \[1, "):
+        OptimizerConfig(estimator="windowed", windows=0).check()
+    with pytest.raises(ParameterError, match=r"optimizer.windows = 3 does not cut .* 200 control steps.*"
+                                             r"allowed: a divisor of 200: \[1, 2, 4, 5, 8, 10"):
+        tconfig.from_dict({"train": {"duration": 0.2}, "baseline": {"method": "none"},
+                           "optimizer": {"estimator": "windowed", "windows": 3}})
+    c = OptimizerConfig(estimator="windowed", guard=True)
+    c.check()
+    assert (c.sigma_start, c.sigma_end, c.smooth, c.n_samples) == (0.0, 0.0, False, 1)
+    assert c.sims_per_step(10) == 10 * (2 + 1)  # the guard re-runs the full objective once

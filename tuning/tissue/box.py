@@ -4,9 +4,9 @@ The box is the spec's plausible tissue (``jaxforce.world.TISSUE_BOX``): stiffnes
 [5e3, 1e5] N/m^nu (log-spaced), Hunt-Crossley damping ratio ``a_hc`` in [5, 100] s/m
 (``gamma = 1.5 a_hc lam``), exponent ``nu`` in [1.2, 1.9]. The headline sample is the issue's
 (issue 16): ``jaxforce sweep --lhs 2048 --range membrane.lam=5e3:1e5:log --range membrane.a_hc=5:100
---range membrane.nu=1.2:1.9 --duration 5 --freq 0.5``, i.e. ``a_hc`` *uniform* (TISSUE_BOX marks it
-log-uniform; the issue's measurements and this module use uniform, which weights the hard,
-highly damped tissue more). Every evaluation is :func:`jaxforce.run_sweep`; nothing here simulates.
+--range membrane.nu=1.2:1.9 --duration 5 --freq 0.5``, with the spacing of ``TISSUE_BOX`` (``lam``
+log, ``a_hc`` and ``nu`` uniform), from which the tuner's training membranes are drawn too. Every
+evaluation is :func:`jaxforce.run_sweep`; nothing here simulates.
 """
 
 from __future__ import annotations
@@ -21,15 +21,14 @@ import jaxforce
 from jaxforce import ParameterError
 
 PASS_THRESHOLD = 0.02  # N: MaxAE pass criterion (10 % of the 0.2 N reference peak)
-BOX_SPACING = {"membrane.lam": True, "membrane.a_hc": False, "membrane.nu": False}  # log-spaced? (the issue's)
 AXIS_LABELS = {"membrane.lam": "λ [N/m^ν]", "membrane.a_hc": "a_hc [s/m]", "membrane.nu": "ν [-]"}
 
 
 def tissue_box() -> dict[str, tuple[float, float, bool]]:
-    """``{path: (lo, hi, log)}``: the bounds of ``TISSUE_BOX`` with the issue's spacing (:data:`BOX_SPACING`)."""
+    """``{path: (lo, hi, log)}``: ``TISSUE_BOX`` as floats."""
     from jaxforce.world import TISSUE_BOX
 
-    return {k: (float(lo), float(hi), BOX_SPACING[k]) for k, (lo, hi, _) in TISSUE_BOX.items()}
+    return {k: (float(lo), float(hi), bool(log)) for k, (lo, hi, log) in TISSUE_BOX.items()}
 
 
 def check_ranges(ranges: dict[str, tuple[float, float, bool]]) -> None:
@@ -112,13 +111,11 @@ def status_counts(table: dict[str, np.ndarray], controller: str) -> dict[str, in
 
 
 def pass_mask(table: dict[str, np.ndarray], controller: str) -> np.ndarray:
-    """Per point of ``controller``: ok and MaxAE <= :data:`PASS_THRESHOLD` (a non-ok run fails)."""
-    from jaxforce.simulate import OK
+    """Per point of ``controller``: the sweep's pass test (:func:`jaxforce.sweep.table.passed`: ok, gains not
+    failing Property 1, MaxAE <= :data:`PASS_THRESHOLD`)."""
+    from jaxforce.sweep.table import passed, rows_of
 
-    sel = np.asarray(table["controller"]) == controller
-    ok = np.asarray(table["status_code"])[sel] == OK
-    m = np.asarray(table["maxae"], dtype=float)[sel]
-    return ok & (np.nan_to_num(m, nan=np.inf) <= PASS_THRESHOLD)
+    return passed(rows_of(table, controller), "maxae", PASS_THRESHOLD)
 
 
 def by_band(table: dict[str, np.ndarray], controller: str, edges: Sequence[float] = (5, 20, 40, 60, 80, 100)) -> list:

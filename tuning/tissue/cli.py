@@ -49,8 +49,19 @@ def _grid(text: str) -> tuple[int, int]:
     return a, b
 
 
+def check_flags(args) -> None:
+    """Counts no design check sees as given (``--lhs 0`` would fall back to the grid): ParameterError."""
+    from jaxforce import ParameterError
+
+    for flag, v in (("--lhs", args.lhs), ("--budget", args.budget)):
+        if v is not None and not 1 <= v <= 10**6:
+            raise ParameterError(f"{flag} = {v} is outside the allowed range: an integer in [1, 1000000]")
+
+
 def run(args) -> int:
     from jaxforce._xla.flags import apply, usable_cores
+
+    check_flags(args)
 
     apply(n_devices=usable_cores())  # one XLA host device per core for the sweeps, before JAX starts
     import jax

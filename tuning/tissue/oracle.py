@@ -25,7 +25,7 @@ from .box import PASS_THRESHOLD
 
 CONFIGS = Path("tuning/configs")
 RESULTS = Path("tuning/results/tissue_box")
-MAP_OBJECTIVE = dict(w_rmse=0.0, w_maxae=1.0, maxae="hard", aggregate="mean", transform="none")
+MAP_OBJECTIVE = dict(w_rmse=0.0, w_maxae=1.0, maxae="hard", aggregate="mean", transform="none", w_radius=0.0)
 STATE_WORDS = 64  # float words of a run's carry (plant, filters, RBF weights, SMC gain; measured ~40) + margin
 
 

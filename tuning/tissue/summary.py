@@ -29,24 +29,42 @@ def robust_files(controllers: Sequence[str], which: str = "best") -> dict[str, s
     return {c: str(robust_params_file(c, which)) for c in controllers}
 
 
+def start_files(controllers: Sequence[str]) -> dict[str, str]:
+    """``{controller: file}`` of the box configs' warm starts (``start_params``), where a config has one."""
+    from tuning.config import load
+
+    from .oracle import CONFIGS
+
+    out = {}
+    for c in controllers:
+        path = CONFIGS / f"tissue_box_{c}.toml"
+        start = load(path).start_params if path.exists() else ""
+        if start:
+            out[c] = str(start)
+    return out
+
+
 def box_summary(sample: boxmod.BoxSample, freqs: Sequence[float] = (0.5, 1.0),
                 controllers: Sequence[str] = CONTROLLERS, progress: bool = False, sweeps_dir=None) -> dict:
-    """Evaluate the defaults, the robust sets (``best_params.json``: recommended, certified) and the CMA-ES
-    baseline's sets of ``controllers`` on ``sample`` at each of ``freqs``.
+    """Evaluate the defaults, the box configs' warm starts (where every controller has one), the robust
+    sets (``best_params.json``: recommended, certified) and the CMA-ES baseline's sets of ``controllers``
+    on ``sample`` at each of ``freqs``.
 
     ``sweeps_dir``: keep each sweep's chunks and tables in ``sweeps_dir/<freq>_<set>/`` (a rerun reuses
     the chunks of every controller and set already computed)."""
-    robust = robust_files(controllers)
-    cmaes = robust_files(controllers, "cmaes")
+    sets = {"default": {}, "start": start_files(controllers), "robust": robust_files(controllers),
+            "cmaes": robust_files(controllers, "cmaes")}
+    if len(sets["start"]) < len(controllers):
+        sets.pop("start")
     for f in freqs:
         dataclasses.replace(sample, freq=float(f)).check()
-    out = {"criterion": f"status ok and MaxAE <= {boxmod.PASS_THRESHOLD * 1e3:g} mN",
+    out = {"criterion": f"status ok, gains not failing Property 1, and MaxAE <= {boxmod.PASS_THRESHOLD * 1e3:g} mN",
            "sample": dataclasses.asdict(sample), "box": boxmod.tissue_box(), "results": {}}
     for f in freqs:
         s = dataclasses.replace(sample, freq=float(f))
         key = f"{f:g}Hz"
         out["results"][key] = {}
-        for set_name, files in (("default", {}), ("robust", robust), ("cmaes", cmaes)):
+        for set_name, files in sets.items():
             sub = None if sweeps_dir is None else Path(sweeps_dir) / f"{key}_{set_name}"
             ev = boxmod.evaluate(s, files, controllers, out_dir=sub, progress=progress)
             ev.pop("table")
@@ -75,7 +93,10 @@ def to_markdown(s: dict, argv: Sequence[str] = (), oracle: dict | None = None) -
 
     smp = s["sample"]
     lines = [f"# Tissue-box pass rates ({smp['n']}-point LHS, seed {smp['seed']}, {smp['duration']:g} s, "
-             f"world {smp['world']})", "", f"Criterion: {s['criterion']}.", ""]
+             f"world {smp['world']})", "", f"Criterion: {s['criterion']}.", "",
+             "Sets: `default` the shipped defaults; `start` the box config's warm start (`start_params`); "
+             "`robust` its run's `best_params.json` (the certified recommendation); `cmaes` its "
+             "`baseline_params.json` (pycma).", ""]
     if argv:
         lines += [f"Produced by: `{' '.join(argv)}`", ""]
     names = list(STATUS_NAMES.values())
@@ -83,12 +104,12 @@ def to_markdown(s: dict, argv: Sequence[str] = (), oracle: dict | None = None) -
         lines += [f"## {key}", "", "| controller | set | pass rate | MaxAE p50 / p90 [mN] | "
                   + " | ".join(names) + " |", "|---|---|---|---|" + "---|" * len(names)]
         for c in sets["robust"]["controllers"]:
-            for set_name in ("default", "robust", "cmaes"):
+            for set_name in sets:
                 r = sets[set_name]["controllers"][c]
                 q = r["maxae_mN_quantiles_of_ok"]
                 lines.append(f"| {c} | {set_name} | {100 * r['pass_rate']:.1f} % | {q['p50']:.1f} / {q['p90']:.1f} | "
                              + " | ".join(str(r["status"].get(n, 0)) for n in names) + " |")
-        lines += [""] + [f"- {n}: `{sets[n]['command']}`" for n in ("default", "robust", "cmaes")] + [""]
+        lines += [""] + [f"- {n}: `{sets[n]['command']}`" for n in sets] + [""]
     lines += ["## Targets", ""]
     hz = s["results"].get("0.5Hz")
     for c in (hz or {}).get("robust", {}).get("controllers", {}):
