@@ -47,22 +47,19 @@ def certified(report: dict, radius_max: float = 1.0, scenario_radii: Iterable[di
     """The certificate: no verdict of :data:`CERTIFICATE_VERDICTS` fails in the nominal report, and every
     sampled-loop radius, the nominal world's and each scenario world's (records of
     :func:`scenario_radii`), is <= ``radius_max``."""
-    radii = [float(r) for r in (report.get("loop_radius") or {}).values()]
-    radii += [float(rec["max"]) for rec in scenario_radii]
-    verdicts = report.get("verdicts", {})
-    return all(verdicts.get(k) is not False for k in CERTIFICATE_VERDICTS) and all(r <= radius_max for r in radii)
+    return violation(report, radius_max, scenario_radii) == 0.0
 
 
 def violation(report: dict, radius_max: float = 1.0, scenario_radii: Iterable[dict] = ()) -> float:
     """How far a point is from the certificate: 0 when :func:`certified`; ``inf`` when a verdict other
     than the sampled loop fails (Property 1, Lyapunov, Theorem 1); else the worst radius (nominal or
     scenario world) minus ``radius_max`` (dimensionless), what the barrier and the guard push down."""
-    scenario_radii = list(scenario_radii)
-    if any(report.get("verdicts", {}).get(k) is False for k in CERTIFICATE_VERDICTS if k != "sampled_loop"):
+    verdicts = report.get("verdicts", {})
+    if any(verdicts.get(k) is False for k in CERTIFICATE_VERDICTS if k != "sampled_loop"):
         return math.inf
     radii = [float(r) for r in (report.get("loop_radius") or {}).values()]
     radii += [float(rec["max"]) for rec in scenario_radii]
-    if certified(report, radius_max, scenario_radii):
+    if verdicts.get("sampled_loop") is not False and all(r <= radius_max for r in radii):
         return 0.0
     # not certified: some radius is >= 1 or above the margin (a positive gap; the tiniest one at r = 1 exactly)
     return max(max(radii) - radius_max, math.ulp(1.0))
@@ -77,7 +74,7 @@ def scenario_radii(objective: Objective, params: Any, sc: Scenarios) -> dict:
     """
     cols = np.stack([np.asarray(a, float) for a in (sc.lam, sc.gamma, sc.nu, sc.b_scale, sc.m_scale)], axis=1)
     idx = np.sort(np.unique(cols, axis=0, return_index=True)[1])
-    r = np.asarray(_radii_fn(objective)(exact(params), sc.take(jnp.asarray(idx))), dtype=float)
+    r = np.asarray(_jitted(objective, "radii")(exact(params), sc.take(jnp.asarray(idx))), dtype=float)
     r = np.where(np.isfinite(r), r, np.inf)
     w, f = np.unravel_index(int(np.argmax(r)), r.shape)
     mid, bs, ms = (np.asarray(a)[idx] for a in (sc.membrane_id, sc.b_scale, sc.m_scale))
@@ -87,16 +84,9 @@ def scenario_radii(objective: Objective, params: Any, sc: Scenarios) -> dict:
                       "force": float(objective.cfg.radius_forces[f])}}
 
 
-def _radii_fn(objective: Objective):
-    key = ("radii", id(objective))
-    if key not in _CACHE:
-        _CACHE[key] = (objective, jax.jit(objective.radii))
-    return _CACHE[key][1]
-
-
 def evaluate(objective: Objective, params: Any, sc: Scenarios) -> tuple[float, PerScenario]:
     """Exact-sign objective and per-scenario metrics for fixed ``params``."""
-    fn = _eval_fn(objective)
+    fn = _jitted(objective, "loss_params")
     loss, per = fn(exact(params), sc)
     return float(loss), jax.tree_util.tree_map(np.asarray, per)
 
@@ -104,10 +94,11 @@ def evaluate(objective: Objective, params: Any, sc: Scenarios) -> tuple[float, P
 _CACHE: dict = {}
 
 
-def _eval_fn(objective: Objective):
-    key = id(objective)
+def _jitted(objective: Objective, method: str):
+    """``jax.jit`` of ``objective.<method>``, compiled once per objective (kept alive beside it)."""
+    key = (method, id(objective))
     if key not in _CACHE:
-        _CACHE[key] = (objective, jax.jit(objective.loss_params))
+        _CACHE[key] = (objective, jax.jit(getattr(objective, method)))
     return _CACHE[key][1]
 
 

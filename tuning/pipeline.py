@@ -169,7 +169,7 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
     cands = {"final": st.z, "best_batch": st.best_z}
     exact_loss = {k: s.eval_train(v) for k, v in cands.items()}
     x64 = bool(jax.config.jax_enable_x64)
-    certified = {k: (s.tuner.violation(v) == 0 if x64 else None) for k, v in cands.items()}
+    certified = {k: (s.tuner.violation_at(v) == 0 if x64 else None) for k, v in cands.items()}
     ok = [k for k in cands if (certified[k] or not x64) and math.isfinite(exact_loss[k])]
     pick = min(ok, key=exact_loss.get) if ok else "start (no certified candidate)"
     z_tuned = cands[pick] if ok else z0
