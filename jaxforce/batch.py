@@ -6,10 +6,12 @@ Sweeps, tuning and the experiments all batch their simulations through this modu
   differentiable; on CPU it runs the batch as ``lax.map`` over vmapped groups
   of :data:`CPU_GROUP` runs, and switches the loop's layout hints on for them
   (:mod:`jaxforce._xla.hints`);
-* :class:`Sharded` compiles a batch function once and splits each call's
-  batch over ``jax.devices()`` (``jax.shard_map`` over a 1-D mesh), multi-host
-  after ``jax.distributed.initialize()``: every process feeds its addressable
-  shards and receives the whole result.
+* :func:`shard_runs` is :func:`vmap_runs` with the batch split over
+  ``jax.devices()`` (``jax.shard_map`` over a 1-D mesh, jitted); batched
+  tuning (:class:`tuning.optimize.BatchedTuner`) steps through it;
+* :class:`Sharded` is :func:`shard_runs` compiled once for a fixed batch,
+  numpy in and out, multi-host after ``jax.distributed.initialize()``: every
+  process feeds its addressable shards and receives the whole result.
 
 Why groups on CPU: a group's whole simulation is small enough for XLA:CPU to
 compile its time loop into one kernel (:mod:`jaxforce._xla.flags`), which
@@ -96,6 +98,61 @@ def vmap_runs(fn: Callable, in_axes: int | None | Sequence[int | None] = 0, *, g
     return batched
 
 
+def batch_mesh(devices: Sequence[Any] | None = None):
+    """The 1-D device mesh ``("batch",)`` batches are split over (default ``jax.devices()``)."""
+    import jax
+    from jax.sharding import Mesh
+
+    return Mesh(np.array(list(devices) if devices is not None else jax.devices()), ("batch",))
+
+
+def shard_runs(fn: Callable, in_axes: int | None | Sequence[int | None] = 0, *, group: int | str = "auto",
+               mesh: Any = None) -> Callable:
+    """:func:`vmap_runs` of ``fn``, jitted, with the batch split evenly over ``devices``.
+
+    Each device runs ``vmap_runs(fn, in_axes, group=group)`` on its share of
+    the batched arguments; the shared ones (``in_axes`` ``None``) are
+    replicated. Same values as the unsharded batch (the runs are
+    independent). The batch size must be a multiple of the device count
+    (:func:`pad_batch` makes it one).
+
+    Args:
+      fn, in_axes, group: as in :func:`vmap_runs`.
+      mesh: the device mesh (default :func:`batch_mesh`).
+
+    Returns:
+      The jitted batched function, outputs sharded along their leading axis.
+    """
+    import jax
+    from jax.sharding import PartitionSpec
+
+    mesh = batch_mesh() if mesh is None else mesh
+
+    def call(*args):
+        axes = tuple(in_axes) if isinstance(in_axes, (tuple, list)) else (in_axes,) * len(args)
+        specs = tuple(PartitionSpec("batch") if a == 0 else PartitionSpec() for a in axes)
+        return jax.shard_map(vmap_runs(fn, in_axes, group=group), mesh=mesh, in_specs=specs,
+                             out_specs=PartitionSpec("batch"), check_vma=False)(*args)
+
+    return jax.jit(call)
+
+
+def pad_batch(tree: Any, multiple: int) -> tuple[Any, int]:
+    """``(tree padded along its leading axis to a multiple of multiple, original size)``.
+
+    The padding repeats the last row, so padded runs are valid runs whose
+    results are dropped (``out[:n]``).
+    """
+    import jax
+    import jax.numpy as jnp
+
+    n = jax.tree_util.tree_leaves(tree)[0].shape[0]
+    extra = -n % int(multiple)
+    if not extra:
+        return tree, n
+    return jax.tree_util.tree_map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], extra, axis=0)]), tree), n
+
+
 class Sharded:
     """A batch function compiled once for a fixed batch size and split over ``jax.devices()``.
 
@@ -114,19 +171,13 @@ class Sharded:
     def __init__(self, point: Callable, example: Sequence[tuple[Any, tuple[int, ...]]], batch: int, *,
                  group: int | str = "auto"):
         import jax
-        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+        from jax.sharding import NamedSharding, PartitionSpec
 
-        self.mesh = Mesh(np.array(jax.devices()), ("batch",))
+        self.mesh = batch_mesh()
+        fn = shard_runs(point, group=group, mesh=self.mesh)
         self.batch = int(batch)
         self.dtypes = [np.dtype(d) for d, _ in example]
         self.shardings = [NamedSharding(self.mesh, PartitionSpec("batch", *([None] * len(s)))) for _, s in example]
-        out_spec = PartitionSpec("batch")
-        local = vmap_runs(point, group=group)
-        fn = jax.jit(
-            jax.shard_map(local, mesh=self.mesh, in_specs=tuple(s.spec for s in self.shardings), out_specs=out_spec,
-                          check_vma=False),
-            in_shardings=tuple(self.shardings), out_shardings=NamedSharding(self.mesh, out_spec),
-        )
         t0 = time.perf_counter()
         self.compiled = fn.lower(*(
             jax.ShapeDtypeStruct((self.batch,) + tuple(s), d, sharding=sh)

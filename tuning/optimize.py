@@ -28,6 +28,7 @@ import optax
 
 from jaxforce import ParameterError
 from jaxforce.io import atomic_savez
+from jaxforce.batch import batch_mesh, pad_batch, shard_runs
 
 from . import estimators
 from .config import OptimizerConfig, count_scalars, uses_forward_mode
@@ -143,6 +144,7 @@ class Tuner:
 
         self._core = step
         self._step = jax.jit(step)
+        self._draw = jax.jit(self.draw)
 
     def violation_at(self, z: dict) -> float:
         """``violation(z)``, computed once per point."""
@@ -167,21 +169,32 @@ class Tuner:
             sc = sc.with_keys(k_noise)
         return sc
 
-    def inputs(self, st: TuneState, train: Scenarios | None = None) -> tuple:
-        """The arrays of one step (batch, boundary, offsets, ...) and the next key: ``(args, key, meta)``."""
-        it = st.iteration
-        key, sub = jax.random.split(st.key)
+    def draw(self, key, z: dict, train: Scenarios, sigma) -> tuple:
+        """The random inputs of one step, a pure function of its key: ``(next key, scenario batch,
+        smoothing offsets or None)`` (jitted as :attr:`_draw`; vmapped over problems by
+        :class:`BatchedTuner`)."""
+        key, sub = jax.random.split(key)
         sc = self.batch(sub, train)
-        b = boundary_at(self.cfg, it)
-        sigma = smoothing_at(self.cfg, it)
         # Smoothing offsets from a key of their own (fold_in), so that runs without smoothing keep
         # exactly the scenario and noise draws they had before smoothing existed.
-        dz = estimators.offsets(self.cfg, jax.random.fold_in(sub, 7), st.z, sc.size, sigma) if self.smooth else None
+        dz = estimators.offsets(self.cfg, jax.random.fold_in(sub, 7), z, sc.size, sigma) if self.smooth else None
+        return key, sc, dz
+
+    def schedule(self, st: TuneState) -> tuple:
+        """The host-side inputs of step ``st.iteration``: ``(boundary, poison, step scale, sigma)`` as
+        arrays, and ``meta``."""
+        it = st.iteration
+        b, sigma = boundary_at(self.cfg, it), smoothing_at(self.cfg, it)
         poison = math.nan if it in self.fault_steps else 0.0
         dtype = jnp.result_type(float)
-        args = (st.z, st.opt_state, sc, jnp.asarray(b, dtype), jnp.asarray(poison, dtype),
-                jnp.asarray(st.step_scale, dtype), dz, jnp.asarray(sigma, dtype))
-        return args, key, {"boundary": b, "sigma": sigma, "n": sc.size}
+        arrays = tuple(np.asarray(v, dtype) for v in (b, poison, st.step_scale, sigma))
+        return arrays, {"boundary": b, "sigma": sigma, "n": self.batch_size}
+
+    def inputs(self, st: TuneState, train: Scenarios | None = None) -> tuple:
+        """The arrays of one step (batch, boundary, offsets, ...) and the next key: ``(args, key, meta)``."""
+        (b, poison, scale, sigma), meta = self.schedule(st)
+        key, sc, dz = self._draw(st.key, st.z, self.train if train is None else train, sigma)
+        return (st.z, st.opt_state, sc, b, poison, scale, dz, sigma), key, meta
 
     def post(self, st: TuneState, out: tuple, key, meta: dict, wall: float, certify: bool = True) -> TuneState:
         """The next state from one step's outputs (host side: guard scale, certificate, history)."""
@@ -281,7 +294,9 @@ class BatchedTuner:
     state, guard step scale and history; the inputs of each problem's step are drawn by the very
     code :meth:`Tuner.inputs` uses for a single run, so a problem tuned in a batch follows the
     path it follows alone, to rounding (tested). The stability certificate of the guard is not
-    applied inside the batch (certify the results afterwards); the loss guard is.
+    applied inside the batch (certify the results afterwards); the loss guard is. The batch of
+    problems is split over ``jax.devices()`` (:func:`jaxforce.batch.shard_runs`), so a map that
+    runs with one XLA host device per core tunes on every core.
     """
 
     def __init__(self, tuner: Tuner, trains: list[Scenarios]):
@@ -289,21 +304,34 @@ class BatchedTuner:
         if len(sizes) != 1:
             raise ParameterError(f"tune_batched: every problem needs the same number of scenarios; got {sorted(sizes)}")
         self.tuner, self.trains = tuner, list(trains)
-        self._step = jax.jit(jax.vmap(tuner._core, in_axes=(0, 0, 0, None, None, 0, 0, None)))
+        # split over jax.devices() by the batch runner (jaxforce.batch.shard_runs), padded to a multiple
+        self.mesh = batch_mesh()
+        self._step = shard_runs(tuner._core, (0, 0, 0, None, None, 0, 0, None), group=0, mesh=self.mesh)
+        # every problem's random inputs in one call: the single run's draw, vmapped (the same values)
+        self._draws = jax.jit(jax.vmap(tuner.draw, in_axes=(0, 0, 0, None)))
+        self._trains = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *self.trains)
 
     def init(self, z0s: list[dict], seeds: list[int]) -> list[TuneState]:
         return [self.tuner.init(z, seed) for z, seed in zip(z0s, seeds)]
 
     def step(self, states: list[TuneState]) -> list[TuneState]:
-        ins = [self.tuner.inputs(st, tr) for st, tr in zip(states, self.trains)]
-        args = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *[i[0] for i in ins])
-        shared = ins[0][0]
-        args = (args[0], args[1], args[2], shared[3], shared[4], args[5], args[6], shared[7])
+        tu = self.tuner
+        (b, poison, _, sigma), meta = tu.schedule(states[0])  # the schedule is the same for every problem
+        stack = lambda xs: jax.tree_util.tree_map(lambda *a: np.stack(a), *xs)
+        keys, sc, dz = self._draws(stack([st.key for st in states]), stack([st.z for st in states]), self._trains,
+                                   sigma)
+        z, opt_state = stack([st.z for st in states]), stack([st.opt_state for st in states])
+        scale = np.asarray([st.step_scale for st in states], b.dtype)
+        batched, _ = pad_batch((z, opt_state, sc, scale, dz), self.mesh.size)
+        args = batched[:3] + (b, poison) + batched[3:] + (sigma,)
         t0 = time.perf_counter()
-        out = jax.block_until_ready(self._step(*args))
+        # one host copy of the whole batch's outputs (cheap to index per problem, and the next step's
+        # inputs then carry no device sharding, so the step compiles once)
+        out = jax.device_get(self._step(*args))
+        keys = np.asarray(keys)
         wall = (time.perf_counter() - t0) / len(states)
-        return [self.tuner.post(st, jax.tree_util.tree_map(lambda a, i=i: a[i], out), key, meta, wall, certify=False)
-                for i, (st, (_, key, meta)) in enumerate(zip(states, ins))]
+        return [tu.post(st, jax.tree_util.tree_map(lambda a, i=i: a[i], out), keys[i], meta, wall, certify=False)
+                for i, st in enumerate(states)]
 
     def run(self, states: list[TuneState], progress: bool = False) -> list[TuneState]:
         from tqdm import tqdm

@@ -169,6 +169,50 @@ def test_batched_tuning_equals_each_problem_alone():
         tune_batched(cfg, [])
 
 
+_SHARDED = """
+import json, sys
+from jaxforce._xla.flags import apply
+apply(n_devices=2)
+import jax
+jax.config.update("jax_enable_x64", True)
+import numpy as np
+from tuning import config as tconfig
+from tuning.batched import scenarios_for_membrane, tune_batched
+from tuning.objective import make_objective
+from tuning.optimize import Tuner
+cfg = tconfig.from_dict(json.loads(sys.argv[1]))
+mems = [(2.0e4, 6.0e5, 1.5), (6.0e4, 3.0e6, 1.7), (3.0e4, 1.0e6, 1.3)]
+res = tune_batched(cfg, mems)
+ctrl, _ = tconfig.start_params(cfg)
+rp = tconfig.build_reparam(cfg)
+obj = make_objective(ctrl, rp, cfg.train, cfg.objective)
+err = 0.0
+for m, r in zip(mems, res):
+    tu = Tuner(obj, scenarios_for_membrane(cfg.train, *m), cfg.optimizer, cfg.seed)
+    alone = tu.run(tu.init(rp.init()), progress=False)
+    for k in alone.z:
+        a, b = np.asarray(r["z_final"][k]), np.asarray(alone.z[k])
+        err = max(err, float(np.max(np.abs(a - b) / (1e-12 + np.abs(b)))))
+print(json.dumps({"devices": len(jax.devices()), "n": len(res), "rel_err": err}))
+"""
+
+
+def test_batched_tuning_split_over_two_devices_equals_each_problem_alone():
+    """Three problems on two XLA host devices (so one padded slot): each equals its run alone."""
+    import os
+    import subprocess
+    import sys
+
+    data = _data(optimizer={"iterations": 2})
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    out = subprocess.run([sys.executable, "-c", _SHARDED, json.dumps(data)], env=env, capture_output=True,
+                         text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got["devices"] == 2 and got["n"] == 3
+    assert got["rel_err"] < 1e-9
+
+
 # -- honest headline and history plot (issue 17) -------------------------------------------
 def test_headline_when_no_iterate_is_certified():
     from types import SimpleNamespace
