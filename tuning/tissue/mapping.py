@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 from pathlib import Path
 from typing import Sequence
@@ -23,7 +24,7 @@ import jaxforce
 from jaxforce import ParameterError
 
 from . import box as boxmod
-from . import oracle
+from . import oracle, summary
 
 CONTROLLERS = ("proposed", "wo_smc", "pid_dob", "mfitsmc")
 
@@ -117,6 +118,7 @@ def run_map(design: MapDesign, controllers: Sequence[str] = CONTROLLERS, *, budg
                                 world=design.world, train_seed=design.seed + 1, start=robust_set)
         oracle.plan_chunks(len(mem), oracle.bytes_per_problem(cfg), limit, too_large)
     t0 = time.perf_counter()
+    load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     r_rob = jaxforce.run_sweep(cfg_r, None, progress=progress)
     r_def = jaxforce.run_sweep(cfg_d, None, progress=progress)
     sweep_s = time.perf_counter() - t0
@@ -127,8 +129,11 @@ def run_map(design: MapDesign, controllers: Sequence[str] = CONTROLLERS, *, budg
                         "default": _sweep_command(design, controllers, {})}}
     for c in controllers:
         t1 = time.perf_counter()
+        # every other set a user has for this controller: the box run's other files, the box
+        # config's warm start and the defaults (one forward run per point each)
         also = [str(oracle.robust_params_file(c, w)) for w in oracle.ROBUST_FILES
-                if w != robust_set and oracle.robust_params_file(c, w).exists()] + ["defaults"]
+                if w != robust_set and oracle.robust_params_file(c, w).exists()]
+        also += [f for f in summary.start_files([c]).values() if Path(f).exists()] + ["defaults"]
         pr = oracle.tune_points(c, mem, budget, design.seed, freq=design.freq, duration=design.duration,
                                 world=design.world, start=robust_set, also=also, memory_limit=memory_limit,
                                 too_large=too_large,                                progress=progress)
@@ -145,6 +150,7 @@ def run_map(design: MapDesign, controllers: Sequence[str] = CONTROLLERS, *, budg
                           "default": oracle.pass_rate(dft)},
             "tune_s": wall,
         }
+    out.update(wall_s=time.perf_counter() - t0, cores=os.cpu_count(), loadavg_start=load0)
     return out
 
 
@@ -194,9 +200,13 @@ def write(res: dict, out_dir: str | Path, argv: Sequence[str] = ()) -> list[Path
           "Pass: MaxAE <= 20 mN (status ok). Oracle: each point's own gains: "
           f"{res['budget_iterations']} batched gradient iterations per point from the robust set, and the best "
           "on the point's training run (another noise seed) of that tuned point, the robust set, the robust run's "
-          "gradient and CMA-ES points and the defaults; scored on the evaluation run.", "",
+          "gradient and CMA-ES points, the box config's warm start and the defaults; scored on the evaluation "
+          "run.", "",
           pass_table_md(res), "",
-          f"Sweeps (robust and default sets): {res['sweep_s']:.0f} s. Oracle tuning wall time: {timing}.", "",
+          f"Sweeps (robust and default sets): {res['sweep_s']:.0f} s. Oracle tuning wall time: {timing}. "
+          + (f"Whole map: {res['wall_s']:.0f} s on {res['cores']} cores (load average {res['loadavg_start']:.1f} "
+             "at the start), compiles included." if res.get("wall_s") is not None and res.get("loadavg_start") is not None
+             else ""), "",
           f"Robust-set sweep: `{res['commands']['robust']}`", "", f"Default sweep: `{res['commands']['default']}`"]
     md += [f"- note: {x}" for x in res["notes"]]
     atomic_write_text(out / "map.md", "\n".join(md) + "\n")
