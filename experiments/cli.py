@@ -23,9 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tuned", action="store_true",
                         help="also run every part with the tuned gain sets of --tuned-dir and compare them with "
                              "the defaults in REPORT.md (results in OUT/tuned-<dir name>)")
-    parser.add_argument("--tuned-dir", default=None, metavar="DIR",
-                        help="folder of <controller>/best_params.json (default with --tuned: "
-                             "tuning/results/tissue_box; tuning/results/nominal for the nominal-world sets)")
+    parser.add_argument("--tuned-dir", action="append", default=None, metavar="DIR",
+                        help="folder of <controller>/best_params.json (repeatable; default with --tuned: "
+                             "tuning/results/tissue_box and tuning/results/nominal, the box and nominal-world sets)")
     parser.add_argument("--dtype", default="float64", choices=("float32", "float64"),
                         help="numerical precision of the simulations (default: float64)")
     parser.add_argument("--world", default="default", help="world preset of the main comparison (default: default)")
@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     from . import paper, runner, tuned
 
     if args.tuned_dir is not None and not args.tuned:
-        raise jf.ParameterError(f"--tuned-dir = {args.tuned_dir!r} was given without --tuned; add --tuned to run "
+        raise jf.ParameterError(f"--tuned-dir = {args.tuned_dir[0]!r} was given without --tuned; add --tuned to run "
                                 "the tuned comparison")
     if args.tuned and args.params:
         raise jf.ParameterError(f"--params = {args.params!r} and --tuned were both given; --tuned uses the defaults "
@@ -67,12 +67,13 @@ def run(args: argparse.Namespace) -> int:
                         controllers=ctrls, params=params, param_files=files, dtype=args.dtype, force=args.force,
                         dpi=args.dpi, formats=tuple(f.strip() for f in args.format.split(",") if f.strip()))
     if args.tuned:
-        res = runner.run_tuned(cfg, args.tuned_dir or tuned.DEFAULT_DIR, args.experiment,
+        res = runner.run_tuned(cfg, args.tuned_dir or tuned.DEFAULT_DIRS, args.experiment,
                                progress=not args.no_progress)
         _print(res["defaults"], "defaults")
-        _print(res["tuned"], f"tuned ({res['tuned_out']})")
-        if res.get("tuned_report"):
-            print(f"tuned report: {res['tuned_report']}")
+        for name, r in res["tuned"].items():
+            _print(r, f"tuned ({res['tuned_out'][name]})")
+        for path in res["tuned_reports"].values():
+            print(f"tuned report: {path}")
     else:
         res = runner.run(cfg, args.experiment, progress=not args.no_progress)
         _print(res, "")

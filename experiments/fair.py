@@ -15,7 +15,12 @@ FREQ_KEYS = report.FREQ_KEYS
 
 
 def load_summary_for(tuned_dir: Path) -> dict | None:
-    return tuned.load_summary(tuned_dir)
+    """The box pass rates shown beside ``tuned_dir``'s sets: its own ``summary.json``, else that of the
+    ``tissue_box`` folder beside it (``jaxforce box`` evaluates every set there, the nominal ones
+    included); None if neither exists."""
+    own = tuned.load_summary(tuned_dir)
+    box = Path(tuned_dir).parent / tuned.DEFAULT_DIR.name
+    return own if own is not None or not box.is_dir() else tuned.load_summary(box)
 
 
 def _t1(out: Path) -> dict:

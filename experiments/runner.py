@@ -19,6 +19,7 @@ import json
 import os
 import time
 from pathlib import Path
+from typing import Sequence
 
 import jaxforce as jf
 import jaxforce.io
@@ -142,33 +143,47 @@ def tuned_config(cfg: Config, tuned_dir: Path) -> Config:
                                label=f"tuned ({Path(tuned_dir)})")
 
 
-def run_tuned(cfg: Config, tuned_dir: Path, experiment: str = "all", progress: bool = True) -> dict:
-    """The fair comparison: ``experiment`` with the defaults (``cfg``) and with the tuned sets of ``tuned_dir``.
+def run_tuned(cfg: Config, tuned_dirs: Path | str | Sequence[Path | str], experiment: str = "all",
+              progress: bool = True) -> dict:
+    """The fair comparison: ``experiment`` with the defaults (``cfg``) and with each folder of tuned sets.
 
-    Both reports get a section with the paper's claims for both gain sets side
-    by side and the box pass rates of ``tuned_dir/summary.json``.
+    Every folder's report gets a section with the paper's claims for the defaults and its sets side
+    by side and the box pass rates (:func:`experiments.fair.load_summary_for`); the defaults' report
+    gets one section per folder, and ``comparison.json`` one entry per folder name.
+
+    Returns:
+      ``defaults`` (the defaults' run), ``tuned`` and ``tuned_out`` (per folder name: its run and its
+      output folder), ``report`` and ``tuned_reports`` (paths, once every part is current).
 
     Raises:
-      ParameterError: a missing or wrong tuned file (before anything is simulated).
+      ParameterError: a missing or wrong tuned file, or two folders of the same name (before anything
+        is simulated).
     """
     from . import fair
 
     if cfg.params:
         raise jf.ParameterError(f"--params ({', '.join(cfg.params)}) and --tuned were both given; the tuned "
                                 "comparison uses the defaults and the tuned sets only")
-    tcfg = tuned_config(cfg, tuned_dir)
-    summary = fair.load_summary_for(tuned_dir)
+    dirs = [Path(tuned_dirs)] if isinstance(tuned_dirs, (str, Path)) else [Path(d) for d in tuned_dirs]
+    names = [d.resolve().name for d in dirs]
+    if not dirs or len(set(names)) < len(names):
+        raise jf.ParameterError(f"--tuned-dir = {[str(d) for d in dirs]}; allowed: one or more folders with "
+                                "distinct names (each writes OUT/tuned-<name>)")
+    tcfgs = {n: tuned_config(cfg, d) for n, d in zip(names, dirs)}
+    summaries = {n: fair.load_summary_for(d) for n, d in zip(names, dirs)}
     first = run(cfg, experiment, progress)
-    second = run(tcfg, experiment, progress)
-    out = {"defaults": first, "tuned": second, "tuned_out": str(tcfg.out), "report": None}
-    if all_current(cfg) and all_current(tcfg):
-        section = fair.markdown(cfg.out, tcfg.out, tuned_dir, summary)
+    runs = {n: run(t, experiment, progress) for n, t in tcfgs.items()}
+    out = {"defaults": first, "tuned": runs, "tuned_out": {n: str(t.out) for n, t in tcfgs.items()},
+           "report": None, "tuned_reports": {}}
+    if all_current(cfg) and all(all_current(t) for t in tcfgs.values()):
         from . import report
 
-        info_d, info_t = dict(first), dict(second)
-        out["report"] = str(report.write_report(cfg.out, run_info=info_d, extra=section))
-        out["tuned_report"] = str(report.write_report(tcfg.out, run_info=info_t, extra=section))
-        jf.io.write_json(cfg.out / "comparison.json", fair.comparison(cfg.out, tcfg.out, tuned_dir, summary))
+        sections = {n: fair.markdown(cfg.out, tcfgs[n].out, d, summaries[n]) for n, d in zip(names, dirs)}
+        out["report"] = str(report.write_report(cfg.out, run_info=dict(first), extra="\n".join(sections.values())))
+        for n, t in tcfgs.items():
+            out["tuned_reports"][n] = str(report.write_report(t.out, run_info=dict(runs[n]), extra=sections[n]))
+        jf.io.write_json(cfg.out / "comparison.json",
+                         {n: fair.comparison(cfg.out, tcfgs[n].out, d, summaries[n]) for n, d in zip(names, dirs)})
     return out
 
 

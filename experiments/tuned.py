@@ -1,8 +1,8 @@
 """The fair comparison's gain sets: one ``best_params.json`` per controller, tuned alike.
 
-``jaxforce experiment all --tuned [--tuned-dir DIR]`` runs every part twice:
-with the shipped defaults (in ``--out``) and with the sets in ``DIR`` (in
-``--out/tuned-<DIR name>``), and writes both sets of claims side by side.
+``jaxforce experiment all --tuned [--tuned-dir DIR ...]`` runs every part with
+the shipped defaults (in ``--out``) and with the sets in each ``DIR`` (in
+``--out/tuned-<DIR name>``), and writes the claims side by side.
 The sets are made by the tissue-box tuning (issue 16): every controller with
 the same tuner, scenarios and budget, robust over the box
 (``tuning/results/tissue_box``) or on the nominal world (``tuning/results/nominal``).
@@ -18,6 +18,8 @@ import jaxforce as jf
 import jaxforce.io
 
 DEFAULT_DIR = Path("tuning/results/tissue_box")
+DEFAULT_DIRS = (DEFAULT_DIR, Path("tuning/results/nominal"))
+"""The folders ``--tuned`` compares by default: robust over the box, and on the nominal world."""
 SETS = {"tissue_box": "robust over the tissue box", "nominal": "on the nominal world"}
 # How the files are made (stated in every error about a missing one).
 PRODUCE = "jaxforce tune --config tuning/configs/{set}_{controller}.toml  (writes {dir}/{controller}/)"

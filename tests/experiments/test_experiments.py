@@ -155,8 +155,8 @@ def test_changed_config_recomputes_instead_of_skipping(short_run, tmp_path):
     assert all(f.endswith(".png") for f in files) and not list((out / "figures").glob("*.svg"))
 
 
-def _tuned_dir(tmp_path, controllers=paper.CONTROLLERS, summary=True):
-    d = tmp_path / "tissue_box"
+def _tuned_dir(tmp_path, controllers=paper.CONTROLLERS, summary=True, name="tissue_box"):
+    d = tmp_path / name
     for n in controllers:
         p = _other_params() if n == "proposed" else jf.controller(n).default_params()
         (d / n).mkdir(parents=True)
@@ -172,10 +172,12 @@ def test_tuned_comparison_plumbing(short_run, tmp_path):
     out = tmp_path / "o"
     shutil.copytree(src, out)
     d = _tuned_dir(tmp_path)
-    res = runner.run_tuned(runner.Config(out=out, formats=("png", "svg"), **SHORT), d, "all", progress=False)
+    nom = _tuned_dir(tmp_path, summary=False, name="nominal")
+    res = runner.run_tuned(runner.Config(out=out, formats=("png", "svg"), **SHORT), [d, nom], "all", progress=False)
     assert set(res["defaults"]["parts"].values()) == {"skipped"}  # the defaults were there already
     tout = out / "tuned-tissue_box"
-    assert set(res["tuned"]["parts"].values()) == {"done"} and (tout / "REPORT.md").exists()
+    assert set(res["tuned"]["tissue_box"]["parts"].values()) == {"done"} and (tout / "REPORT.md").exists()
+    assert set(res["tuned"]["nominal"]["parts"].values()) == {"done"} and (out / "tuned-nominal" / "REPORT.md").exists()
     t1 = json.loads((tout / "table1.json").read_text())
     assert t1["config"]["param_files"]["proposed"] == str(d / "proposed" / "best_params.json")
     assert t1["config"]["params"]["proposed"]["gains"]["mu"] == _other_params().gains.mu
@@ -183,8 +185,13 @@ def test_tuned_comparison_plumbing(short_run, tmp_path):
         assert "## Defaults and tuned gain sets (robust over the tissue box)" in rep
         assert "| # | claim | defaults | tuned |" in rep
         assert "| PID+DOB | 25 % | 12 % |" in rep  # pass rates read from summary.json, as percentages
+    assert "## Defaults and tuned gain sets (on the nominal world)" in (out / "REPORT.md").read_text()
     comp = json.loads((out / "comparison.json").read_text())
-    assert set(comp["claims"]) == {"defaults", "tuned"} and comp["box_pass_rate"]["pass_rate"]["proposed"]
+    assert set(comp) == {"tissue_box", "nominal"}
+    assert set(comp["tissue_box"]["claims"]) == {"defaults", "tuned"}
+    assert comp["tissue_box"]["box_pass_rate"]["pass_rate"]["proposed"]
+    with pytest.raises(jf.ParameterError, match="distinct names"):
+        runner.run_tuned(runner.Config(out=out, **SHORT), [d, d], progress=False)
     (d / "summary.json").unlink()
     from experiments import fair
 

@@ -139,3 +139,17 @@ def test_box_evaluate_counts_every_run_once():
     sm = jaxforce.summarize_sweep(ev["table"], "maxae", box.PASS_THRESHOLD)["pid_dob"]
     assert r["n_pass"] == sm["n_pass"] and r["pass_rate"] == pytest.approx(sm["pass_rate"])
     assert ev["command"].startswith("jaxforce sweep --lhs 2 --range membrane.lam=5000:100000:log")
+
+
+def test_box_summary_pass_rates_have_the_shape_the_fair_comparison_reads(tmp_path):
+    import json
+
+    from experiments import tuned
+    from tuning.tissue.summary import pass_rates
+
+    s = {"results": {f"{f}Hz": {name: {"controllers": {c: {"pass_rate": rate} for c in ("proposed", "pid_dob")}}
+                                for name, rate in (("default", 0.25), ("robust", 0.75))} for f in ("0.5", "1")}}
+    rates = pass_rates(s)
+    assert rates["proposed"] == {"default 0.5 Hz": 0.25, "robust 0.5 Hz": 0.75, "default 1 Hz": 0.25, "robust 1 Hz": 0.75}
+    (tmp_path / "summary.json").write_text(json.dumps({"pass_rate": rates}))
+    assert tuned.load_summary(tmp_path)["pass_rate"] == rates

@@ -44,6 +44,27 @@ def start_files(controllers: Sequence[str]) -> dict[str, str]:
     return out
 
 
+NOMINAL = Path("tuning/results/nominal")
+"""The nominal-world sets of the fair comparison (``tuning/configs/nominal_<controller>.toml``)."""
+
+
+def nominal_files(controllers: Sequence[str]) -> dict[str, str]:
+    """``{controller: file}`` of the nominal-world tuned sets, where every controller has one (else empty)."""
+    files = {c: NOMINAL / c / "best_params.json" for c in controllers}
+    return {c: str(f) for c, f in files.items()} if all(f.exists() for f in files.values()) else {}
+
+
+def pass_rates(s: dict) -> dict[str, dict[str, float]]:
+    """``{controller: {"<set> <freq>": fraction}}`` of a :func:`box_summary` (the shape the fair
+    comparison reads, :func:`experiments.tuned.load_summary`)."""
+    out: dict[str, dict[str, float]] = {}
+    for key, sets in s["results"].items():
+        for set_name, ev in sets.items():
+            for c, r in ev["controllers"].items():
+                out.setdefault(c, {})[f"{set_name} {key.replace('Hz', ' Hz')}"] = r["pass_rate"]
+    return out
+
+
 def box_summary(sample: boxmod.BoxSample, freqs: Sequence[float] = (0.5, 1.0),
                 controllers: Sequence[str] = CONTROLLERS, progress: bool = False, sweeps_dir=None) -> dict:
     """Evaluate the defaults, the box configs' warm starts (where every controller has one), the robust
@@ -56,6 +77,8 @@ def box_summary(sample: boxmod.BoxSample, freqs: Sequence[float] = (0.5, 1.0),
             "cmaes": robust_files(controllers, "cmaes")}
     if len(sets["start"]) < len(controllers):
         sets.pop("start")
+    if nominal_files(controllers):
+        sets["nominal"] = nominal_files(controllers)
     for f in freqs:
         dataclasses.replace(sample, freq=float(f)).check()
     out = {"criterion": f"status ok, gains not failing Property 1, and MaxAE <= {boxmod.PASS_THRESHOLD * 1e3:g} mN",
@@ -96,7 +119,8 @@ def to_markdown(s: dict, argv: Sequence[str] = (), oracle: dict | None = None) -
              f"world {smp['world']})", "", f"Criterion: {s['criterion']}.", "",
              "Sets: `default` the shipped defaults; `start` the box config's warm start (`start_params`); "
              "`robust` its run's `best_params.json` (the certified recommendation); `cmaes` its "
-             "`baseline_params.json` (pycma).", ""]
+             "`baseline_params.json` (pycma); `nominal` the nominal-world tuned sets "
+             f"(`{NOMINAL}/<controller>/best_params.json`), where they exist.", ""]
     if argv:
         lines += [f"Produced by: `{' '.join(argv)}`", ""]
     names = list(STATUS_NAMES.values())
@@ -138,7 +162,7 @@ def write(s: dict, out_dir: str | Path = RESULTS, argv: Sequence[str] = ()) -> l
 
     out = ensure_writable_dir(out_dir)
     oracle = oracle_ratio(out / "map")
-    doc = dict(s, command=" ".join(argv), oracle_map=oracle,
+    doc = dict(s, pass_rate=pass_rates(s), command=" ".join(argv), oracle_map=oracle,
                manifest=manifest({"sample": s["sample"], "box": s["box"]}, s["sample"]["seed"], argv=list(argv)))
     write_json(out / "summary.json", doc)
     atomic_write_text(out / "summary.md", to_markdown(s, argv, oracle))
