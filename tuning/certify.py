@@ -21,7 +21,7 @@ import numpy as np
 
 import jaxforce
 
-from .objective import Objective, PerScenario, Scenarios
+from .objective import Objective, PerScenario, Scenarios, distinct_worlds
 from .reparam import leaf_paths, set_paths
 
 
@@ -72,8 +72,7 @@ def scenario_radii(objective: Objective, params: Any, sc: Scenarios) -> dict:
     Returns ``{"forces": [N], "membrane_id": [U], "b_scale": [U], "m_scale": [U], "radius": U x F
     nested list, "max": float, "worst": {membrane_id, b_scale, m_scale, force}}``, radii dimensionless.
     """
-    cols = np.stack([np.asarray(a, float) for a in (sc.lam, sc.gamma, sc.nu, sc.b_scale, sc.m_scale)], axis=1)
-    idx = np.sort(np.unique(cols, axis=0, return_index=True)[1])
+    idx = np.asarray(distinct_worlds(sc))
     r = np.asarray(_jitted(objective, "radii")(exact(params), sc.take(jnp.asarray(idx))), dtype=float)
     r = np.where(np.isfinite(r), r, np.inf)
     w, f = np.unravel_index(int(np.argmax(r)), r.shape)

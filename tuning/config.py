@@ -140,8 +140,8 @@ class ObjectiveConfig:
         radius_max, radius_width)`` of the worst ``r`` over the batch's
         scenarios and ``radius_forces``, where ``r`` is a scenario's
         sampled-loop radius (``jaxforce.loop_radius`` in its world) and
-        ``radius_max`` is ``optimizer.radius_max``. Costs one linearisation per scenario and
-        force (about a second of simulated time each).
+        ``radius_max`` is ``optimizer.radius_max``. Costs one linearisation per distinct world
+        and force (3 s of simulated time each).
       radius_forces: operating forces of the certificate, N, each in (0, 10].
       radius_width: softness of the barrier, dimensionless (> 0).
     """

@@ -152,6 +152,10 @@ class Objective:
       checkpoint: ``jax.checkpoint`` the simulator step (memory for reverse mode).
       radius_max: the certificate's margin (``OptimizerConfig.radius_max``), where the barrier
         ``cfg.w_radius`` centres (dimensionless).
+      barrier_rows: positions in the batch of one scenario per distinct world
+        (:func:`distinct_worlds`), for batches laid out like the one they were taken from; the
+        barrier then linearises each world once instead of once per scenario (same value: the
+        radius depends on the world only). ``None``: every scenario of the batch.
     """
 
     controller: Any
@@ -161,6 +165,7 @@ class Objective:
     n_steps: int
     checkpoint: bool = True
     radius_max: float = 1.0
+    barrier_rows: tuple | None = None
 
     @property
     def options(self) -> SimOptions:
@@ -290,6 +295,8 @@ class Objective:
         c = self.cfg
         if c.w_radius <= 0:
             return jnp.zeros((), jnp.result_type(float))
+        if self.barrier_rows is not None:
+            sc = sc.take(np.asarray(self.barrier_rows))
         return c.w_radius * jaxforce.radius_barrier(jnp.max(self.radii(params, sc)), self.radius_max, c.radius_width)
 
     def aggregate(self, J):
@@ -358,6 +365,14 @@ class Objective:
         """The same objective for fixed parameters (e.g. the shipped defaults)."""
         per = vmap_runs(lambda s: self.one(params, s))(sc)
         return self.aggregate(self.scenario_loss(per.J)) + self.barrier(params, sc), per
+
+
+def distinct_worlds(sc: Scenarios) -> tuple[int, ...]:
+    """Positions of the first scenario of each distinct world of a concrete batch (membrane ``lam``,
+    ``gamma``, ``nu`` and plant ``b_scale``, ``m_scale``: what :func:`scenario_world` reads), ascending."""
+    rows = np.stack([np.asarray(a, dtype=float) for a in (sc.lam, sc.gamma, sc.nu, sc.b_scale, sc.m_scale)], axis=1)
+    _, first = np.unique(rows, axis=0, return_index=True)
+    return tuple(int(i) for i in np.sort(first))
 
 
 def scenario_world(world: Any, sc: Scenarios) -> Any:

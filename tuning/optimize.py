@@ -14,6 +14,7 @@ or the new checkpoint, never a torn one.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -32,7 +33,7 @@ from jaxforce.batch import batch_mesh, pad_batch, shard_runs
 
 from . import estimators
 from .config import OptimizerConfig, count_scalars, uses_forward_mode
-from .objective import Objective, Scenarios, summarize
+from .objective import Objective, Scenarios, distinct_worlds, summarize
 
 
 def lr_schedule(cfg: OptimizerConfig) -> optax.Schedule:
@@ -107,12 +108,16 @@ class Tuner:
 
     def __init__(self, objective: Objective, train: Scenarios, cfg: OptimizerConfig, seed: int,
                  eval_fn: Callable | None = None, violation: Callable | None = None):
+        self.batch_size = train.size if cfg.batch_size in (0, None) or cfg.batch_size >= train.size else cfg.batch_size
+        has_barrier = getattr(getattr(objective, "cfg", None), "w_radius", 0.0) > 0  # (test objectives have none)
+        if self.batch_size == train.size and has_barrier and objective.barrier_rows is None:
+            # every step's batch is the training set in its order: the barrier linearises each world once
+            objective = dataclasses.replace(objective, barrier_rows=distinct_worlds(train))
         self.obj, self.train, self.cfg, self.seed = objective, train, cfg, seed
         self.violation = violation
         self._violations: dict = {}  # memo: z (as bytes) -> violation; a pure function of z, so resume stays exact
         self.opt = make_optimizer(cfg)
         self.eval_fn = eval_fn
-        self.batch_size = train.size if cfg.batch_size in (0, None) or cfg.batch_size >= train.size else cfg.batch_size
         self.n_traces = 0
         self.fault_steps = set(cfg.inject_nan_at)  # fault injection: steps whose loss becomes NaN
         # Offsets are passed at every step whenever smoothing is configured (zeros at sigma = 0), so
@@ -303,6 +308,11 @@ class BatchedTuner:
         sizes = {t.size for t in trains}
         if len(sizes) != 1:
             raise ParameterError(f"tune_batched: every problem needs the same number of scenarios; got {sorted(sizes)}")
+        rows = getattr(tuner.obj, "barrier_rows", None)
+        if rows is not None and any(not set(distinct_worlds(t)) <= set(rows) for t in trains):
+            raise ParameterError("tune_batched: the problems' worlds are laid out differently (the barrier's "
+                                 "rows of the first problem miss a world of another); allowed: problems of the "
+                                 "same layout (e.g. one membrane each)")
         self.tuner, self.trains = tuner, list(trains)
         # split over jax.devices() by the batch runner (jaxforce.batch.shard_runs), padded to a multiple
         self.mesh = batch_mesh()

@@ -62,6 +62,22 @@ def test_barrier_adds_its_value_and_exact_gradient(tiny):
     np.testing.assert_allclose(l1 - l0, val, rtol=1e-10)
     for k in z:
         np.testing.assert_allclose(np.asarray(g1[k]) - np.asarray(g0[k]), np.asarray(grad[k]), rtol=1e-7, atol=1e-12)
+    # one linearisation per distinct world (4 scenarios, one world): the same value and gradient
+    from tuning.objective import distinct_worlds
+
+    rows = distinct_worlds(s.train)
+    assert rows == (0,)
+    once = dataclasses.replace(on, barrier_rows=rows)
+    barrier1 = lambda z_: once.barrier(once.params_at(z_, b), s.train)
+    np.testing.assert_allclose(barrier1(z), val, rtol=1e-14)
+    g_once = jax.grad(barrier1)(z)
+    for k in z:
+        np.testing.assert_allclose(np.asarray(g_once[k]), np.asarray(grad[k]), rtol=1e-12, atol=1e-15)
+    # the tuner sets the rows itself when every step's batch is the whole training set
+    from tuning.optimize import Tuner
+
+    assert Tuner(on, s.train, s.cfg.optimizer, 0).obj.barrier_rows == rows
+    assert Tuner(off, s.train, s.cfg.optimizer, 0).obj.barrier_rows is None  # no barrier: nothing to do
 
 
 def test_guard_refuses_a_point_uncertified_on_one_training_world():
