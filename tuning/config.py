@@ -132,9 +132,14 @@ class ObjectiveConfig:
       p: exponent of the p-norm.
       aggregate: ``mean``, ``worst`` (max over scenarios) or ``cvar``
         (mean of the worst ``ceil(cvar_alpha N)`` scenarios).
-      transform: ``none`` or ``log`` (aggregate ``log J_i``: a geometric mean,
+      transform: ``none``, ``log`` (aggregate ``log J_i``: a geometric mean,
         so that a few oscillating scenarios with J ~ 100x the others do not
-        dominate the gradient).
+        dominate the gradient) or ``hinge`` (aggregate ``log(1 + max(J_i -
+        hinge_mN, 0))``: a pass-count surrogate for a MaxAE criterion; every
+        scenario at or under ``hinge_mN`` costs nothing, one above it costs
+        more the further it is, and a hopeless one only logarithmically).
+      hinge_mN: the ``hinge`` transform's threshold, in the units of J (mN for
+        the MaxAE term), > 0; e.g. a margin under the box's 20 mN pass line.
       w_radius: weight of the certificate's barrier (0: off). Added to the
         aggregated loss: ``w_radius`` times ``jaxforce.radius_barrier(r,
         radius_max, radius_width)`` of the worst ``r`` over the batch's
@@ -157,6 +162,7 @@ class ObjectiveConfig:
     aggregate: str = "mean"
     cvar_alpha: float = 0.25
     transform: str = "none"
+    hinge_mN: float = 18.0
     diverged_penalty: float = 1000.0
     w_radius: float = 0.0
     radius_forces: tuple = FORCES
@@ -168,7 +174,8 @@ class ObjectiveConfig:
             _check_pos(w, n, getattr(self, n), allow_zero=True)
         _choice(w, "maxae", self.maxae, ("hard", "pnorm"))
         _choice(w, "aggregate", self.aggregate, ("mean", "worst", "cvar"))
-        _choice(w, "transform", self.transform, ("none", "log"))
+        _choice(w, "transform", self.transform, ("none", "log", "hinge"))
+        _check_pos(w, "hinge_mN", self.hinge_mN)
         _check_pos(w, "p", self.p)
         _check_pos(w, "F_limit", self.F_limit)
         _check_pos(w, "diverged_penalty", self.diverged_penalty)

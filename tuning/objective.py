@@ -309,8 +309,13 @@ class Objective:
         return jnp.mean(jax.lax.top_k(J, k)[0])
 
     def scenario_loss(self, J):
-        """The per-scenario transform before aggregation (``log``: a geometric-mean objective)."""
-        return jnp.log(J) if self.cfg.transform == "log" else J
+        """The per-scenario transform before aggregation (``log``: a geometric-mean objective;
+        ``hinge``: a pass-count surrogate, see :class:`tuning.config.ObjectiveConfig`)."""
+        if self.cfg.transform == "log":
+            return jnp.log(J)
+        if self.cfg.transform == "hinge":
+            return jnp.log1p(jax.nn.relu(J - self.cfg.hinge_mN))
+        return J
 
     def loss(self, z: dict, sc: Scenarios, boundary, dz: dict | None = None) -> tuple[Any, PerScenario]:
         """The aggregated objective at ``z``; with ``dz`` (a leading scenario axis on every leaf),

@@ -28,8 +28,8 @@ import numpy as np
 import optax
 
 from jaxforce import ParameterError
-from jaxforce.io import atomic_savez
 from jaxforce.batch import batch_mesh, pad_batch, shard_runs
+from jaxforce.io import atomic_savez
 
 from . import estimators
 from .config import OptimizerConfig, count_scalars, uses_forward_mode
@@ -296,8 +296,8 @@ class BatchedTuner:
     """``N`` independent problems tuned at once: the tuner's jitted step ``vmap``-ped over problems.
 
     Each problem has its own training batch (equal sizes), start point, PRNG stream, optimizer
-    state, guard step scale and history; the inputs of each problem's step are drawn by the very
-    code :meth:`Tuner.inputs` uses for a single run, so a problem tuned in a batch follows the
+    state, guard step scale and history; the random inputs of each problem's step are drawn by
+    :meth:`Tuner.draw`, vmapped, as a single run draws them, so a problem tuned in a batch follows the
     path it follows alone, to rounding (tested). The stability certificate of the guard is not
     applied inside the batch (certify the results afterwards); the loss guard is. The batch of
     problems is split over ``jax.devices()`` (:func:`jaxforce.batch.shard_runs`), so a map that

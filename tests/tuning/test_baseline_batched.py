@@ -187,8 +187,9 @@ ctrl, _ = tconfig.start_params(cfg)
 rp = tconfig.build_reparam(cfg)
 obj = make_objective(ctrl, rp, cfg.train, cfg.objective)
 err = 0.0
+tu = Tuner(obj, scenarios_for_membrane(cfg.train, *mems[0]), cfg.optimizer, cfg.seed)
 for m, r in zip(mems, res):
-    tu = Tuner(obj, scenarios_for_membrane(cfg.train, *m), cfg.optimizer, cfg.seed)
+    tu.train = scenarios_for_membrane(cfg.train, *m)  # same shapes: one compile serves every problem
     alone = tu.run(tu.init(rp.init()), progress=False)
     for k in alone.z:
         a, b = np.asarray(r["z_final"][k]), np.asarray(alone.z[k])

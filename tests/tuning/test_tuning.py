@@ -358,3 +358,19 @@ def test_forward_and_reverse_mode_give_the_same_tuner_path(tuner):
         t = Tuner(obj, sc, dataclasses.replace(tu.cfg, grad_mode=mode, iterations=3), seed=0)
         runs[mode] = t.run(t.init(rp.init()), progress=False)
     assert_tree_allclose(runs["forward"].z, runs["reverse"].z, rtol=1e-9, atol=1e-12)
+
+
+def test_hinge_transform_is_a_pass_count_surrogate():
+    import jax.numpy as jnp
+
+    from jaxforce import ParameterError
+    from tuning.config import ObjectiveConfig
+    from tuning.objective import Objective
+
+    obj = Objective(None, None, None, ObjectiveConfig(transform="hinge", hinge_mN=18.0), 1)
+    J = jnp.asarray([5.0, 18.0, 19.0, 300.0])  # mN: passing, at the hinge, just over, a limit cycle
+    np.testing.assert_allclose(obj.scenario_loss(J), [0.0, 0.0, np.log(2.0), np.log(283.0)], rtol=1e-14)
+    with pytest.raises(ParameterError, match="objective.hinge_mN = -1.0 must be a number > 0"):
+        ObjectiveConfig(transform="hinge", hinge_mN=-1.0).check()
+    with pytest.raises(ParameterError, match="transform"):
+        ObjectiveConfig(transform="hinges").check()
