@@ -16,9 +16,10 @@ from typing import Any
 
 import jaxforce as jf
 import jaxforce.io
+from tuning.tissue.oracle import RESULTS as DEFAULT_DIR
+from tuning.tissue.summary import NOMINAL
 
-DEFAULT_DIR = Path("tuning/results/tissue_box")
-DEFAULT_DIRS = (DEFAULT_DIR, Path("tuning/results/nominal"))
+DEFAULT_DIRS = (DEFAULT_DIR, NOMINAL)
 """The folders ``--tuned`` compares by default: robust over the box, and on the nominal world."""
 SETS = {"tissue_box": "robust over the tissue box", "nominal": "on the nominal world"}
 # How the files are made (stated in every error about a missing one).

@@ -108,7 +108,7 @@ def batch_mesh(devices: Sequence[Any] | None = None):
 
 def shard_runs(fn: Callable, in_axes: int | None | Sequence[int | None] = 0, *, group: int | str = "auto",
                mesh: Any = None) -> Callable:
-    """:func:`vmap_runs` of ``fn``, jitted, with the batch split evenly over ``devices``.
+    """:func:`vmap_runs` of ``fn``, jitted, with the batch split evenly over the devices of ``mesh``.
 
     Each device runs ``vmap_runs(fn, in_axes, group=group)`` on its share of
     the batched arguments; the shared ones (``in_axes`` ``None``) are

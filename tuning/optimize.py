@@ -328,9 +328,8 @@ class BatchedTuner:
         tu = self.tuner
         (b, poison, _, sigma), meta = tu.schedule(states[0])  # the schedule is the same for every problem
         stack = lambda xs: jax.tree_util.tree_map(lambda *a: np.stack(a), *xs)
-        keys, sc, dz = self._draws(stack([st.key for st in states]), stack([st.z for st in states]), self._trains,
-                                   sigma)
         z, opt_state = stack([st.z for st in states]), stack([st.opt_state for st in states])
+        keys, sc, dz = self._draws(stack([st.key for st in states]), z, self._trains, sigma)
         scale = np.asarray([st.step_scale for st in states], b.dtype)
         batched, _ = pad_batch((z, opt_state, sc, scale, dz), self.mesh.size)
         args = batched[:3] + (b, poison) + batched[3:] + (sigma,)

@@ -130,7 +130,7 @@ def _evaluate(cfg, zs: list, membranes: np.ndarray, seed: int) -> tuple[np.ndarr
     import jax
     import jax.numpy as jnp
 
-    from jaxforce.batch import pad_batch, shard_runs
+    from jaxforce.batch import batch_mesh, pad_batch, shard_runs
 
     from tuning.batched import scenarios_for_membrane
     from tuning.config import build_reparam, start_params
@@ -142,9 +142,9 @@ def _evaluate(cfg, zs: list, membranes: np.ndarray, seed: int) -> tuple[np.ndarr
     obj = make_objective(ctrl, rp, sc_cfg, ObjectiveConfig(**MAP_OBJECTIVE), checkpoint=False)
     scs = [scenarios_for_membrane(sc_cfg, *map(float, m)) for m in membranes]
     stack = lambda xs: jax.tree_util.tree_map(lambda *a: jnp.stack(a), *xs)
-    mesh_size = len(jax.devices())
-    (z_b, sc_b), n = pad_batch((stack(zs), stack(scs)), mesh_size)
-    per = jax.device_get(shard_runs(lambda z, sc: obj.loss(z, sc, 0.0)[1])(z_b, sc_b))
+    mesh = batch_mesh()
+    (z_b, sc_b), n = pad_batch((stack(zs), stack(scs)), mesh.size)
+    per = jax.device_get(shard_runs(lambda z, sc: obj.loss(z, sc, 0.0)[1], mesh=mesh)(z_b, sc_b))
     per = jax.tree_util.tree_map(lambda a: a[:n], per)
     code = np.asarray(per.code)[:, 0]
     m = np.asarray(per.maxae, dtype=float)[:, 0]

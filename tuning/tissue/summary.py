@@ -77,8 +77,9 @@ def box_summary(sample: boxmod.BoxSample, freqs: Sequence[float] = (0.5, 1.0),
             "cmaes": robust_files(controllers, "cmaes")}
     if len(sets["start"]) < len(controllers):
         sets.pop("start")
-    if nominal_files(controllers):
-        sets["nominal"] = nominal_files(controllers)
+    nominal = nominal_files(controllers)
+    if nominal:
+        sets["nominal"] = nominal
     for f in freqs:
         dataclasses.replace(sample, freq=float(f)).check()
     out = {"criterion": f"status ok, gains not failing Property 1, and MaxAE <= {boxmod.PASS_THRESHOLD * 1e3:g} mN",
