@@ -9,11 +9,22 @@ The loop is the simulator's own one-step map
 (:func:`jaxforce.simulate.control_period`: sample, control, delay, zero-order
 hold, RK4 substeps) in the *linear world*: the linear part of eq. 1 plus the
 Hunt-Crossley contact (eq. 2) of the given membrane, with no friction,
-hysteresis, dead zone, saturation, quantisation or noise. The loop is settled
-at constant reference ``F0`` and ``jax.jacfwd`` of the map at the state reached
-gives the loop matrix ``J``; stable when its spectral radius is below 1. For
-the learning controller the map is that of its ``u_F`` part (eq. 13, what
-Property 1 concerns; the learning and adaptive laws are Theorem 1's subject).
+hysteresis, dead zone, saturation, quantisation or noise. ``jax.jacfwd`` of the
+map at the loop's operating point for a constant reference ``F0`` gives the
+loop matrix ``J``; stable when its spectral radius is below 1. For the learning
+controller the map is that of its ``u_F`` part (eq. 13, what Property 1
+concerns; the learning and adaptive laws are Theorem 1's subject).
+
+The operating point. For a control law linear in its state (the ``u_F`` part,
+PID+DOB: ``controller.linear``) it is the loop's equilibrium at ``F0``, solved
+by Newton's method on ``carry = step(carry)``: stable and unstable loops alike,
+to rounding, and about 5-20x cheaper than simulating towards it. Its
+derivative follows the implicit function theorem. A nonlinear law (MFITSMC) is
+simulated for 3 s instead and linearised at the state reached. Either way, a
+loop whose linearisation point is not within 1 % of ``F0`` is refused (its
+radius is raised to at least ``1 + |F_eq / F0 - 1|``): before this rule, a
+loop that lost contact while settling was linearised off the tissue, where the
+free plant's radius (<= 1) certified it.
 
 Spectral radius: ``max |eig(J)|`` with ``jnp.linalg.eigvals``, whose
 derivative (JAX's ``eig`` JVP rule, ``d lambda_i = (V^-1 dJ V)_ii``) is
@@ -49,7 +60,18 @@ from ..world.presets import World
 from ..world.sensors import Sensors
 
 SETTLE = 3.0
-"""Default settling time before the linearisation, s."""
+"""Settling time before the linearisation of a nonlinear control law, s."""
+
+START_UP = 0.002
+"""Start-up simulated before the Newton solve of a linear control law, s: two samples, after which
+the derivative filters hold a previous sample (their one-off start-up state is constant)."""
+
+NEWTON_STEPS = 8
+"""Newton steps on the equilibrium of a linear control law's loop (the contact is the only nonlinearity
+left in the linear world; the iteration converges quadratically from the contact equilibrium)."""
+
+SETTLED_TOL = 1e-2
+"""Relative force error within which the linearisation point counts as the operating point."""
 
 FORCES = (0.02, 0.1, 0.2)
 """Default operating forces of the certificate, N: the paper reference's trough, middle and peak."""
@@ -87,9 +109,35 @@ def _one_step(controller, params, world: World, F0):
     return step
 
 
-@jax.jit(static_argnames=("controller", "n_settle"))
-def loop_jacobian(controller, params, world: World, F0: Array, n_settle: int) -> tuple[Array, Array]:
-    """``(J, F_eq)``: the one-step map's Jacobian after ``n_settle`` steps from rest at ``F0``, and the force reached.
+def in_loop(J: Array) -> Array:
+    """Mask ``(n,)`` of the states inside the loop: not constant (identity row) and read by another
+    state (not an identity column); see :func:`deflate`."""
+    eye = jnp.eye(J.shape[-1], dtype=J.dtype)
+    return ~jnp.all(J == eye, axis=-1) & ~jnp.all(J == eye, axis=-2)
+
+
+def _newton_step(f, x: Array, J: Array) -> Array:
+    """One Newton step on the fixed point ``f(x) = x`` over the in-loop states (the others kept):
+    ``x + (I - J)^-1 (f(x) - x)`` with ``J`` the Jacobian of ``f`` at ``x``."""
+    keep = in_loop(J)
+    eye = jnp.eye(J.shape[-1], dtype=J.dtype)
+    both = keep[:, None] & keep[None, :]
+    M = jnp.where(both, eye - J, eye)
+    r = jnp.where(keep, f(x) - x, 0.0)
+    return x + jnp.linalg.lstsq(M, r)[0]
+
+
+@jax.jit(static_argnames=("controller", "n_settle", "newton"))
+def loop_jacobian(controller, params, world: World, F0: Array, n_settle: int, newton: int = 0
+                  ) -> tuple[Array, Array]:
+    """``(J, F_eq)``: the one-step map's Jacobian at its operating point for reference ``F0``, and the force there.
+
+    From rest at the contact equilibrium of ``F0``, ``n_settle`` steps are simulated; then
+    ``newton`` Newton steps solve the fixed point ``carry = step(carry)`` over the in-loop states
+    (:func:`in_loop`), which reaches the equilibrium of a stable and of an unstable loop alike.
+    Derivatives of the fixed point follow the implicit function theorem: the Newton iterates are
+    held constant and one last step at the solution, with its matrix held constant too, carries
+    ``(I - J)^-1 df/dparams``. ``newton = 0`` linearises at the state the settle reached.
 
     ``world`` is used as given (pass :func:`linear_world` of it for the
     certificate). Shapes: ``J`` ``(n, n)`` over the flattened carry (plant,
@@ -101,7 +149,16 @@ def loop_jacobian(controller, params, world: World, F0: Array, n_settle: int) ->
     carry0 = (ps0, amp0, controller.init(params), jnp.full((world.delay,), F0 / world.plant.b))
     eq = jax.lax.fori_loop(0, n_settle, lambda _, c: step(c), carry0)
     flat, unravel = ravel_pytree(eq)
-    J = jax.jacfwd(lambda f: ravel_pytree(step(unravel(f)))[0])(flat)
+    f = lambda v: ravel_pytree(step(unravel(v)))[0]
+    if newton:
+        const = jax.lax.stop_gradient
+        step_c = _one_step(controller, jax.tree_util.tree_map(const, params), jax.tree_util.tree_map(const, world), const(F0))
+        f_c = lambda v: ravel_pytree(step_c(unravel(v)))[0]
+        x = jax.lax.fori_loop(0, newton, lambda _, v: _newton_step(f_c, v, jax.jacfwd(f_c)(v)), const(flat))
+        x = jax.lax.stop_gradient(x)
+        flat = _newton_step(f, x, jax.lax.stop_gradient(jax.jacfwd(f)(x)))
+        eq = unravel(flat)
+    J = jax.jacfwd(f)(flat)
     return J, contact_force(eq[0].x, eq[0].v, world.membrane)
 
 
@@ -116,8 +173,7 @@ def deflate(J: Array) -> Array:
     uses). Either way ``J`` is block-triangular in that state, so zeroing its
     row and column removes that eigenvalue 1 and leaves the others unchanged.
     """
-    eye = jnp.eye(J.shape[-1], dtype=J.dtype)
-    keep = ~jnp.all(J == eye, axis=-1) & ~jnp.all(J == eye, axis=-2)
+    keep = in_loop(J)
     return jnp.where(keep[..., :, None] & keep[..., None, :], J, 0.0)
 
 
@@ -159,21 +215,50 @@ def _dominant_modulus_jvp(primals, tangents):
     return r.astype(J.dtype), dr.astype(J.dtype)
 
 
-def linearise(controller, params, world: World, F0, settle: float = SETTLE) -> tuple[Array, Array]:
+def is_linear(controller) -> bool:
+    """Does the controller declare its control law linear in its state (attribute ``linear``)?
+
+    Then its loop Jacobian depends on the operating point only through the plant, and the
+    certificate solves for the equilibrium (Newton) instead of simulating towards it."""
+    return bool(getattr(controller, "linear", False))
+
+
+def settled(F_eq: Array, F0: Array, tol: float = SETTLED_TOL) -> Array:
+    """Did the loop reach ``F0`` at the linearisation point: ``|F_eq - F0| <= tol F0`` (finite)?"""
+    return jnp.isfinite(F_eq) & (jnp.abs(F_eq - F0) <= tol * F0)
+
+
+def linearise(controller, params, world: World, F0, settle: float | None = None) -> tuple[Array, Array]:
     """``(radius, F_eq)`` of the linearised sampled loop of ``controller`` at ``F0`` N (see the module docstring).
 
     ``controller`` is used as given (the report and :func:`loop_radius` pass
-    :func:`linear_part` of it). ``settle``: seconds simulated before the
-    linearisation (static).
+    :func:`linear_part` of it). The operating point (``settle = None``): for a
+    linear control law (:func:`is_linear`), the loop's equilibrium at ``F0``
+    solved by Newton's method after :data:`START_UP` s; otherwise the state reached
+    after :data:`SETTLE` s of simulation. A number ``settle`` simulates that
+    long and linearises there (no Newton solve).
+
+    Where the operating point is not within 1 % of ``F0`` (:func:`settled`: the
+    loop lost contact, drifted or diverged on the way), the radius returned is
+    at least ``1 + |F_eq / F0 - 1|``: a loop is never certified at a state other
+    than its operating point (a contact-free state would show the free plant's
+    radius, <= 1), and the penalty shrinks as the loop comes closer to settling.
     """
-    check_range("loop_radius", "settle", settle, 0.0, 1e4)
     w = linear_world(world)
     F0 = jnp.asarray(F0, dtype=jnp.result_type(float))
-    J, F_eq = loop_jacobian(controller, params, w, F0, int(round(settle / w.Ts)))
-    return spectral_radius(deflate(J)), F_eq
+    if settle is None:
+        newton = NEWTON_STEPS if is_linear(controller) else 0
+        settle = START_UP if newton else SETTLE
+    else:
+        check_range("loop_radius", "settle", settle, 0.0, 1e4)
+        newton = 0
+    J, F_eq = loop_jacobian(controller, params, w, F0, int(round(settle / w.Ts)), newton)
+    rho = spectral_radius(deflate(J))
+    off = jnp.where(jnp.isfinite(F_eq), jnp.abs(F_eq / F0 - 1.0), jnp.inf)
+    return jnp.where(settled(F_eq, F0), rho, jnp.maximum(rho, 1.0 + off)), F_eq
 
 
-def loop_radius(controller, params, world: World, F0, *, settle: float = SETTLE) -> Array:
+def loop_radius(controller, params, world: World, F0, *, settle: float | None = None) -> Array:
     """Spectral radius of the linearised sampled closed loop as implemented, at constant force ``F0``.
 
     The certificate of one scenario: any membrane, plant timing and delay in
@@ -187,10 +272,12 @@ def loop_radius(controller, params, world: World, F0, *, settle: float = SETTLE)
       params: its parameter pytree.
       world: the scenario's world (its nonlinearities are dropped: :func:`linear_world`).
       F0: operating force, N (> 0: the Hunt-Crossley stiffness vanishes at 0 N).
-      settle: seconds of constant-reference simulation before the linearisation (static).
+      settle: ``None`` (default) for the operating point of :func:`linearise`; seconds of
+        constant-reference simulation to linearise after instead (static).
 
     Returns:
-      Scalar radius, dimensionless (``< 1``: locally stable); ``inf`` where the settled state is not finite.
+      Scalar radius, dimensionless (``< 1``: locally stable); ``inf`` where the operating point is
+      not finite; at least ``1 + |F_eq / F0 - 1|`` where the loop did not reach ``F0`` (:func:`linearise`).
     """
     check_range("loop_radius", "F0", F0, 0.0, 10.0, lo_open=True)
     return linearise(linear_part(controller, params), params, world, F0, settle)[0]

@@ -39,7 +39,7 @@ from ..controllers.feedback import FeedbackGains, check_hurwitz, error_model, hu
 from ..controllers.lyapunov import solve_lyapunov
 from ..controllers.smc import SMC
 from ..world.presets import World
-from .certificate import FORCES, SETTLE, linear_part, linearise
+from .certificate import FORCES, SETTLE, is_linear, linear_part, linearise, settled as _settled
 from .metrics import from_accumulators
 
 THEOREM1_MIN_FRACTION = 0.95
@@ -55,22 +55,23 @@ VERDICTS = {
 """Verdict key -> label, in the report's order."""
 
 
-def sampled_loop_radius(controller, params, world: World, F0: float, settle: float = SETTLE) -> tuple[float, bool]:
+def sampled_loop_radius(controller, params, world: World, F0: float, settle: float | None = None) -> tuple[float, bool]:
     """Spectral radius of the linearised sampled closed loop of ``controller`` at constant force ``F0`` N.
 
     ``controller`` is linearised as given (the report passes its
-    :func:`~jaxforce.analysis.certificate.linear_part`); see
-    :func:`jaxforce.analysis.certificate.linearise`.
+    :func:`~jaxforce.analysis.certificate.linear_part`) at the operating point of
+    :func:`jaxforce.analysis.certificate.linearise` (``settle = None``: the solved
+    equilibrium of a linear control law, else the state after 3 s).
 
     Returns:
-      ``(radius, settled)``: ``settled`` is False when the force had not come
-      within 1 % of ``F0`` after ``settle`` s (a slow or unstable loop; the
-      radius is then the one at the state reached). A non-finite Jacobian gives ``inf``.
+      ``(radius, settled)``: ``settled`` is False when the operating point is not
+      within 1 % of ``F0`` (a nonlinear loop that had not settled, lost contact or
+      diverged); the radius is then at least ``1 + |F_eq / F0 - 1|``, so the
+      verdict fails. A non-finite Jacobian gives ``inf``.
     """
     radius, F_eq = linearise(controller, params, world, F0, settle)
-    F_eq, F0 = float(F_eq), float(F0)
-    settled = bool(np.isfinite(F_eq) and abs(F_eq - F0) <= 1e-2 * F0)
-    return float(radius), settled and bool(np.isfinite(float(radius)))
+    ok = bool(_settled(F_eq, float(F0)))
+    return float(radius), ok and bool(np.isfinite(float(radius)))
 
 
 def _mark(v: bool | None) -> str:
@@ -289,8 +290,9 @@ def stability_report(
         radius, settled = sampled_loop_radius(lin_ctrl, params, world, F0)
         rep.loop_radius[float(F0)] = radius
         if not settled:
-            rep.notes.append(f"F0 = {F0:g} N: the linear loop had not settled within 1 % after {SETTLE:g} s; "
-                             "radius taken at the state reached")
+            how = "its equilibrium solve did not converge" if is_linear(lin_ctrl) else f"it had not settled after {SETTLE:g} s"
+            rep.notes.append(f"F0 = {F0:g} N: the linearised loop is not within 1 % of F0 ({how}); "
+                             "its radius is taken as at least 1 + the relative force error: not certified")
     rep.theorem1_applies = any(isinstance(p, SMC) for p in getattr(controller, "pieces", ()))
     if result is not None:
         rep.theorem1 = theorem1_check(result)

@@ -115,6 +115,11 @@ class Composed:
         return u, ComposedState(front, tuple(new)), make_aux(u, **aux)
 
     @property
+    def linear(self) -> bool:
+        """Is the control law linear in its state (every piece declares ``linear``)?"""
+        return all(getattr(p, "linear", False) for p in self.pieces)
+
+    @property
     def piece_names(self) -> tuple[str, ...]:
         return tuple(p.name for p in self.pieces)
 

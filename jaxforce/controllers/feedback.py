@@ -118,6 +118,7 @@ class Feedback:
 
     name: str = "feedback"
     provides_s = True
+    linear = True  # u_F is linear in the state (the certificate solves its loop's equilibrium)
 
     def check(self, p) -> None:
         check_hurwitz(p.gains)

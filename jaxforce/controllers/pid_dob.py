@@ -177,6 +177,7 @@ class PIDDOB:
     delay: int = 1
     cancel_contact: bool = False
     name: str = "pid_dob"
+    linear = True  # PID, Q-filters and the nominal inverse model are linear in the state
 
     def __post_init__(self):
         check_int("PIDDOB", "delay", self.delay, 0, 100)

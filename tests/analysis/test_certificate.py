@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jaxforce as jf
-from jaxforce.analysis.certificate import loop_radius, radius_barrier
+from jaxforce.analysis.certificate import is_linear, linear_part, linearise, loop_jacobian, loop_radius, radius_barrier
 
 CTRL = jf.controller("proposed")
 P0 = CTRL.default_params()
@@ -21,8 +21,8 @@ def test_per_scenario_radius_equals_report_for_nominal_membrane():
     assert radii.shape == (3,)
     np.testing.assert_allclose(float(radii[0]), rep.loop_radius[0.1], rtol=1e-12)
     assert len(set(np.round(np.asarray(radii), 9))) == 3  # the membrane does enter
-    # a settle of a few steps past the start-up gives the report's 3 s linearisation (used by the grad test)
-    np.testing.assert_allclose(float(loop_radius(CTRL, P0, W0, 0.1, settle=0.01)), rep.loop_radius[0.1], rtol=1e-9)
+    # where the loop settles, 3 s of simulation reach the equilibrium the Newton solve finds
+    np.testing.assert_allclose(float(loop_radius(CTRL, P0, W0, 0.1, settle=3.0)), rep.loop_radius[0.1], rtol=1e-12)
 
 
 def test_radius_detects_instability_and_grad_matches_central_differences():
@@ -55,3 +55,48 @@ def test_barrier_is_smooth_and_monotone():
     assert np.isfinite(float(jax.grad(radius_barrier)(1.2, 1.0, 0.02)))
     with pytest.raises(jf.ParameterError, match="width"):
         radius_barrier(0.9, 1.0, 0.0)
+
+
+STIFF = W0.replace(membrane=W0.membrane.replace(lam=8e4, gamma=8e4 * 20.0, nu=1.25))
+
+
+@pytest.mark.parametrize("name", ["proposed", "pid_dob"])
+def test_equilibrium_solve_where_the_settle_loses_contact(name):
+    """Default gains on stiff tissue at 0.2 N: the linearised loop is unstable, so 3 s of simulation
+    leave the operating point (contact lost); the Newton solve still finds the equilibrium, and its
+    radius is the Jacobian's there. A loop linearised away from F0 is never certified."""
+    ctrl = jf.controller(name)
+    p = ctrl.default_params()
+    lin = linear_part(ctrl, p)
+    assert is_linear(lin) and not is_linear(jf.controller("mfitsmc"))
+    r3, F3 = linearise(lin, p, STIFF, 0.2, settle=3.0)
+    assert abs(float(F3) / 0.2 - 1) > 0.5  # the simulated settle left the operating point
+    assert float(r3) >= 1.0 + abs(float(F3) / 0.2 - 1) - 1e-12  # ... and is refused
+    r, F_eq = linearise(lin, p, STIFF, 0.2)
+    assert float(F_eq) == pytest.approx(0.2, rel=1e-12)
+    J, _ = loop_jacobian(lin, p, jf.analysis.certificate.linear_world(STIFF), jnp.asarray(0.2), 2, 8)
+    eig = np.abs(np.linalg.eigvals(np.asarray(jf.analysis.certificate.deflate(J))))
+    assert 1.0 < float(r) < 10.0 and float(r) == pytest.approx(eig.max(), rel=1e-12)
+    # on the default membrane both points agree
+    np.testing.assert_allclose(float(linearise(lin, p, W0, 0.2)[0]), float(linearise(lin, p, W0, 0.2, settle=3.0)[0]),
+                               rtol=1e-9)
+
+
+def test_radius_at_the_equilibrium_has_the_implicit_derivative():
+    """grad of the Newton-solved radius (gains, and the stiffness, which moves the equilibrium) equals
+    central differences, on a stable and on an unstable loop."""
+    for world, mu0 in ((W0, 10.0), (STIFF, 10.0)):
+        def f(t, world=world):
+            mu, lam = t
+            p = P0.replace(gains=P0.gains.replace(mu=mu))
+            return loop_radius(CTRL, p, world.replace(membrane=world.membrane.replace(lam=lam)), 0.1)
+
+        t0 = (jnp.asarray(mu0), jnp.asarray(float(world.membrane.lam)))
+        g = jax.grad(f)(t0)
+        fj = jax.jit(f)
+        for i, h in enumerate((1e-4, 1e-2 * float(t0[1]) * 1e-3)):
+            plus = tuple(a + h if j == i else a for j, a in enumerate(t0))
+            minus = tuple(a - h if j == i else a for j, a in enumerate(t0))
+            fd = float((fj(plus) - fj(minus)) / (2 * h))
+            assert np.isfinite(float(g[i])) and float(g[i]) != 0.0
+            assert float(g[i]) == pytest.approx(fd, rel=1e-5), (i, float(g[i]), fd)
