@@ -314,6 +314,10 @@ def _compare(st, b: dict, start_loss: float, tune_s: float, ratio: float | None,
         verdict = ("No gradient iterate passed the stability certificate: the gradient tuner returns the START point "
                    f"(objective {start_loss:.4g}); it did not improve on it. The baseline ends at {b_final:.4g}. "
                    "Target NOT met.")
+    elif g_final < b_final and reach == 0:
+        verdict = (f"At equal simulations the gradient tuner ends lower ({g_final:.4g} vs {b_final:.4g}); its start "
+                   f"was already at or below the baseline's final objective, so the baseline's {b['sims']} "
+                   "simulations did not reach the start point.")
     elif g_final < b_final and factor is not None and factor >= 5:
         verdict = (f"At equal simulations the gradient tuner ends lower ({g_final:.4g} vs {b_final:.4g}) and reaches "
                    f"the baseline's final objective after {reach} simulations, {factor:.1f}x fewer than the "

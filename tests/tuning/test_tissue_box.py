@@ -153,3 +153,26 @@ def test_box_summary_pass_rates_have_the_shape_the_fair_comparison_reads(tmp_pat
     assert rates["proposed"] == {"default 0.5 Hz": 0.25, "robust 0.5 Hz": 0.75, "default 1 Hz": 0.25, "robust 1 Hz": 0.75}
     (tmp_path / "summary.json").write_text(json.dumps({"pass_rate": rates}))
     assert tuned.load_summary(tmp_path)["pass_rate"] == rates
+
+
+def test_stable_share_counts_unstable_box_membranes(tmp_path, capsys):
+    """The share of box membranes whose linearised loop is unstable: the defaults of the proposed
+    controller (unstable on stiff tissue at 0.2 N) on more of them than a stable set; bad input is
+    exit 2 before anything compiles."""
+    from tuning.tissue import stable_share
+
+    assert stable_share.main(["proposed=nope.json"]) == 2
+    assert stable_share.main(["--n", "0", "proposed=default"]) == 2
+    assert "outside the allowed range" in capsys.readouterr().err
+    r = stable_share.radii("proposed", "default", 6, 3)
+    assert r.shape == (6,) and np.all(np.isfinite(r)) and np.any(r > 1.0)
+    soft = jaxforce.controller("proposed").default_params()
+    soft = soft.replace(gains=soft.gains.replace(mu=0.5, beta=100.0))
+    path = tmp_path / "soft.json"
+    jaxforce.save_params(path, "proposed", soft)
+    assert stable_share.main(["--n", "6", "--seed", "3", "--out", str(tmp_path), "proposed=default",
+                              f"proposed={path}"]) == 0
+    doc = json.loads((tmp_path / "stable_share.json").read_text())
+    shares = [row["unstable_share"] for row in doc["rows"]]
+    assert shares[0] == pytest.approx(np.mean(r > 1.0)) and shares[1] < shares[0]
+    assert doc["manifest"]["seed"] == 3

@@ -1,0 +1,89 @@
+"""How much of the tissue box a gain set's certificate covers: the share of sampled box membranes on
+which the linearised sampled loop (:func:`jaxforce.loop_radius`, at the certificate's forces) is
+unstable.
+
+A tuned set is certified on its training and held-out membranes only; this measures the rest of the
+box. Usage::
+
+    python -m tuning.tissue.stable_share --n 1024 --seed 77 --out DIR \\
+        proposed=tuning/results/tissue_box/proposed/best_params.json [controller=FILE|default ...]
+
+Writes ``DIR/stable_share.json`` (with the manifest of the run) and prints one line per set.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from jaxforce.validation import ParameterError
+
+FORCES = (0.02, 0.1, 0.2)
+
+
+def radii(controller: str, params_file: str, n: int, seed: int, forces=FORCES) -> np.ndarray:
+    """Worst radius over ``forces`` on each of ``n`` box membranes (:func:`tuning.objective.sample_membranes`), ``(n,)``."""
+    import jax
+    import jax.numpy as jnp
+
+    import jaxforce as jf
+    from tuning.objective import sample_membranes
+
+    ctrl = jf.controller(controller)
+    params = ctrl.default_params() if params_file == "default" else jf.load_params(params_file, controller)[1]
+    lam, gamma, nu = (jnp.asarray(a) for a in sample_membranes(n, seed))
+    w0 = jf.world("default")
+    worlds = jax.vmap(lambda l, g, v: w0.replace(membrane=w0.membrane.replace(lam=l, gamma=g, nu=v)))(lam, gamma, nu)
+    F = jnp.asarray(forces)
+    one = lambda w: jnp.max(jax.vmap(lambda F0: jf.loop_radius(ctrl, params, w, F0))(F))
+    return np.asarray(jax.jit(jax.vmap(one))(worlds))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tuning.tissue.stable_share", description=__doc__.split("\n\n")[0])
+    ap.add_argument("sets", nargs="+", help="controller=params.json (or controller=default)")
+    ap.add_argument("--n", type=int, default=1024, help="box membranes sampled (1..65536)")
+    ap.add_argument("--seed", type=int, default=77, help="sampler seed (>= 0)")
+    ap.add_argument("--out", default=None, help="folder for stable_share.json (default: print only)")
+    a = ap.parse_args(argv)
+    try:
+        if not 1 <= a.n <= 65536:
+            raise ParameterError(f"--n = {a.n} is outside the allowed range 1..65536")
+        if a.seed < 0:
+            raise ParameterError(f"--seed = {a.seed} is outside the allowed range >= 0")
+        pairs = []
+        for s in a.sets:
+            ctrl, sep, path = s.partition("=")
+            if not sep or not ctrl or not path:
+                raise ParameterError(f"set {s!r} is not controller=params.json (or controller=default)")
+            if path != "default" and not Path(path).is_file():
+                raise ParameterError(f"set {s!r}: params file {path!r} does not exist")
+            pairs.append((ctrl, path))
+    except ParameterError as e:
+        print(f"stable_share: error: {e}", file=sys.stderr)
+        return 2
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    rows = []
+    for ctrl, path in pairs:
+        r = radii(ctrl, path, a.n, a.seed)
+        row = {"controller": ctrl, "params": path, "unstable_share": float(np.mean(r > 1.0)),
+               "median_radius": float(np.median(r)), "worst_radius": float(np.max(r))}
+        rows.append(row)
+        print(f"{ctrl:8s} {path}: linearised loop unstable on {100 * row['unstable_share']:.1f} % of {a.n} box "
+              f"membranes (median radius {row['median_radius']:.4f}, worst {row['worst_radius']:.3f})", flush=True)
+    if a.out:
+        from jaxforce.io import ensure_writable_dir, manifest, write_json
+
+        config = {"n": a.n, "seed": a.seed, "forces": list(FORCES), "sets": a.sets}
+        write_json(ensure_writable_dir(a.out) / "stable_share.json",
+                   {**config, "rows": rows, "manifest": manifest(config, seed=a.seed)})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
