@@ -149,6 +149,7 @@ def plan(config: SweepConfig, *, n_devices: int | None = None) -> SweepPlan:
     options = SimOptions(record=False, force_limit=cfg.force_limit, effort_window=cfg.effort_window)
     n_steps = n_steps_for(cfg.duration, world)
     ctrls = load_controllers(cfg)
+    T.check_range_limits(cfg.ranges)
     design = build_design(cfg)
     memory.check_table(design.n, len(ctrls))
     params_by = {n: p for n, _, p in ctrls}

@@ -27,7 +27,7 @@ from typing import Any, NamedTuple, Sequence
 import numpy as np
 
 from ..paths import get_path, leaf_paths, resolve_path, set_paths
-from ..validation import ParameterError, check_range
+from ..validation import ParameterError, _fmt, check_range
 
 #: Documented shorthand -> path prefix (docs/sweeps.md, "Parameters").
 ALIASES = {
@@ -134,6 +134,17 @@ def resolve(name: str, world: Any, reference: Any, params_by_ctrl: dict[str, Any
         f"sweep: unknown parameter {name!r}; paths start with plant., membrane., sensors., reference., "
         f"params. (controller), or are one of {list(DERIVED) + ['x0', 'seed']} (`jaxforce sweep --list-params`)"
     )
+
+
+def check_range_limits(ranges: Sequence[Any]) -> None:
+    """Refuse a sampled range (:class:`~jaxforce.sweep.design.Range`) that reaches outside
+    :data:`PHYSICAL_LIMITS`, ends included, whatever a draw from it would hit."""
+    for r in ranges:
+        if r.name in PHYSICAL_LIMITS:
+            lo, hi, lo_open = PHYSICAL_LIMITS[r.name]
+            if r.lo < lo or (lo_open and r.lo == lo) or r.hi > hi:
+                raise ParameterError(f"sweep: range {r.name} = {r.lo:g}:{r.hi:g} reaches outside the physical range "
+                                     f"{_fmt(lo, hi, lo_open, False)}")
 
 
 def check_limits(targets: Sequence[Target], values: np.ndarray) -> None:

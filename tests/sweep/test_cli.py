@@ -52,6 +52,7 @@ def files(tmp_path):
         (["--threshold", "-1"], r"threshold = -1 is outside the allowed range \(0, inf\)"),
         (["--host-devices", "0"], r"--host-devices = 0 is outside the allowed range \[1, 4096\]"),
         (["--grid", "membrane.a_hc=-1:5:3"], r"membrane.a_hc = -1 is outside the allowed range \[0, inf\)"),
+        (["--lhs", "2", "--range", "membrane.a_hc=-1:100"], r"range membrane.a_hc = -1:100 reaches outside the physical range \[0, inf\)"),
         (["--dpi", "0"], "dpi"),
         (["--format", "png,jpg"], "formats = 'jpg' is not one of"),
         # memory: say what to do, never "at most 0"

@@ -230,6 +230,11 @@ def test_config_from_toml(tmp_path):
         (dict(grid=("membrane.nu=0.8:1.5:3",)), r"membrane.nu = 0.8 is outside the allowed range \(1, 5\]"),
         (dict(grid=("membrane.a_hc=-5:100:3",)), r"membrane.a_hc = -5 is outside"),
         (dict(grid=("membrane.lam=0,1e4",)), r"membrane.lam = 0 is outside"),
+        # a sampled range is judged whole, not by the points one draw hits (2 points rarely reach nu < 1)
+        (dict(sampler="lhs", n_samples=2, ranges=(S.Range("membrane.nu", 0.99, 1.9),)),
+         r"range membrane.nu = 0.99:1.9 reaches outside the physical range \(1, 5\]"),
+        (dict(sampler="random", n_samples=2, ranges=(S.Range("membrane.a_hc", -0.1, 100.0),)),
+         r"range membrane.a_hc = -0.1:100 reaches outside the physical range \[0, inf\)"),
         (dict(threshold=-1), r"SweepConfig.threshold = -1 is outside the allowed range \(0, inf\)"),
         (dict(threshold="0.02"), "SweepConfig.threshold = '0.02' is not a number"),
         (dict(duration="5"), "SweepConfig.duration = '5' is not a number"),
