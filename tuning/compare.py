@@ -47,16 +47,23 @@ def _q(vals):
             "per_seed": v.tolist()}
 
 
-def _time(fn, args, repeats=3):
+def _time_pair(fwd, grad, args, rounds=21):
+    """Wall times (s) of ``fwd`` and ``grad`` and their ratio, each as :func:`_q` over ``rounds`` rounds.
+
+    The two are timed in alternating rounds so that load drifting on a shared machine affects both
+    alike; the ratio is taken within each round. The calls take tens of milliseconds, so single
+    timings are noisy: the interquartile range says how much."""
     import jax
 
-    jax.block_until_ready(fn(*args))
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
+    jax.block_until_ready(fwd(*args))
+    jax.block_until_ready(grad(*args))
+    tf, tg = [], []
+    for _ in range(rounds):
+        for fn, ts in ((fwd, tf), (grad, tg)):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(*args))
+            ts.append(time.perf_counter() - t0)
+    return _q(tf), _q(tg), _q([g / f for f, g in zip(tf, tg)])
 
 
 def run_problem(name: str, path: str, seeds: list[int], budget: int | None, methods: list[str],
@@ -97,13 +104,14 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
     fwd = jax.jit(jax.vmap(lambda z, sc: tobj.loss(z, sc, b0)[0]))
     grad = jax.jit(jax.vmap(lambda z, sc: value_and_grad(lambda y: tobj.loss(y, sc, b0), forward)(z)[1]))
     zs0 = stack([z0] * S)
-    t_fwd = _time(fwd, (zs0, trains))
-    t_grad = _time(grad, (zs0, trains))
-    out["cost"] = {"forward_batch_s": t_fwd, "pathwise_grad_s": t_grad, "grad_ratio": t_grad / t_fwd,
+    q_fwd, q_grad, q_ratio = _time_pair(fwd, grad, (zs0, trains))
+    t_fwd, ratio = q_fwd["median"], q_ratio["median"]
+    out["cost"] = {"forward_batch_s": t_fwd, "pathwise_grad_s": q_grad["median"], "grad_ratio": ratio,
+                   "grad_ratio_iqr": [q_ratio["q25"], q_ratio["q75"]], "timing_rounds": len(q_ratio["per_seed"]),
                    "grad_mode": "forward" if forward else "reverse (checkpointed)", "batch": f"{S} x {train.size}"}
     if progress:
         print(f"[{name}] {n} scalars, {train.size} train / {heldout.size} held-out scenarios, budget {B} sims; "
-              f"pathwise gradient {t_grad / t_fwd:.2f}x a forward pass ({out['cost']['grad_mode']})", flush=True)
+              f"pathwise gradient {ratio:.2f}x a forward pass ({out['cost']['grad_mode']})", flush=True)
     for m in methods:
         t0 = time.perf_counter()
         if m == "cmaes":
@@ -244,7 +252,7 @@ def markdown(res: dict) -> str:
               f"scenarios, budget {p['budget']} simulations", "",
               f"Start: train {p['start']['train']:.4g}, held-out {p['start']['heldout']:.4g}. Pathwise gradient "
               f"({p['cost']['grad_mode']}): {p['cost']['grad_ratio']:.2f}x a forward pass of the batch "
-              f"({p['cost']['batch']} scenarios).", "",
+              f"({p['cost']['batch']} scenarios){_iqr(p['cost'])}.", "",
               "| method | sims/step | steps | x fwd | per sim | final train | final held-out | reach | vs pycma "
               "(train / held-out) | target |",
               "|---|---|---|---|---|---|---|---|---|---|"]
@@ -276,6 +284,14 @@ def markdown(res: dict) -> str:
           "highdim: reach pycma's final training objective within budget/5 simulations with held-out no worse. "
           "The plot `compare.png` shows medians and IQR bands against simulations used.", ""]
     return "\n".join(L)
+
+
+def _iqr(cost: dict) -> str:
+    """The ratio's interquartile range over timing rounds, where the run recorded it."""
+    if "grad_ratio_iqr" not in cost:
+        return ""
+    lo, hi = cost["grad_ratio_iqr"]
+    return f" (median of {cost['timing_rounds']} alternating rounds, IQR {lo:.2f}-{hi:.2f}x)"
 
 
 def plot(res: dict, path: Path) -> None:

@@ -1,0 +1,47 @@
+"""tuning.compare: the cost ratio's timing, and the whole study at a toy scale (slow)."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+def test_cost_ratio_is_taken_within_each_round(monkeypatch):
+    """fwd and grad alternate; each round's ratio uses that round's two timings, so a load step
+    that slows both alike leaves the ratio unchanged, while the ratio of medians would not."""
+    import tuning.compare as cmp
+
+    # Round r: fwd takes f_r, grad takes 3 f_r; the machine slows down 10x after round 2.
+    durations = [d for r in range(5) for d in ((1.0, 3.0) if r < 2 else (10.0, 30.0))]
+    clock = {"t": 0.0, "i": 0, "start": True}
+
+    def perf_counter():
+        if clock["start"]:
+            clock["start"] = False
+            return clock["t"]
+        clock["t"] += durations[clock["i"]]
+        clock["i"] += 1
+        clock["start"] = True
+        return clock["t"]
+
+    monkeypatch.setattr(cmp.time, "perf_counter", perf_counter)
+    f, g, ratio = cmp._time_pair(lambda: 0.0, lambda: 0.0, (), rounds=5)
+    assert ratio["median"] == pytest.approx(3.0) and ratio["q25"] == ratio["q75"] == pytest.approx(3.0)
+    assert f["median"] == 10.0 and g["median"] == 30.0
+    assert "IQR 3.00-3.00x" in cmp._iqr({"grad_ratio_iqr": [3.0, 3.0], "timing_rounds": 5})
+    assert cmp._iqr({}) == ""  # files written before the IQR was recorded
+
+
+@pytest.mark.slow
+def test_compare_smoke_writes_every_file(tmp_path):
+    out = tmp_path / "c"
+    run = subprocess.run([sys.executable, "-m", "tuning.compare", "--problems", "paper", "--seeds", "2",
+                          "--budget", "108", "--methods", "pathwise,cmaes", "--out", str(out), "--quiet"],
+                         capture_output=True, text=True, timeout=1200)
+    assert run.returncode == 0, run.stderr[-2000:]
+    res = json.loads((out / "compare.json").read_text())
+    p = res["problems"]["paper"]
+    assert set(p["methods"]) == {"pathwise", "cmaes"}
+    assert p["cost"]["grad_ratio_iqr"][0] <= p["cost"]["grad_ratio"] <= p["cost"]["grad_ratio_iqr"][1]
+    assert (out / "compare.md").exists() and (out / "compare.png").exists()
