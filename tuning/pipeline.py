@@ -203,6 +203,8 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
                               returned_loss=exact_loss.get(pick, s.eval_train(z0)),
                               base_ok=(not jax.config.jax_enable_x64) or cert.record_certified(
                                   certification["baseline"], cfg.optimizer.radius_max),
+                              grad_ok=None if not jax.config.jax_enable_x64 else cert.record_certified(
+                                  certification["tuned"], cfg.optimizer.radius_max),
                               grad_heldout=certification["tuned"]["sets"]["heldout"]["loss"],
                               base_heldout=certification["baseline"]["sets"]["heldout"]["loss"])
     stab_table = jaxforce.stability_report(s.ctrl, p_tuned, world).table()
@@ -246,7 +248,10 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
         "params_baseline": _scalar_values(s.reparam, base_params) if base_params is not None else None,
         "picked": pick,
         "recommended": recommended,
-        "certification_note": None if x64 else (
+        "certification_note": (None if usable else
+                               "No candidate (start, gradient tuner, baseline) passes the stability certificate on "
+                               "every training and held-out world: best_params.json is the START point, "
+                               "marked certified: false.") if x64 else (
             "float32 run: the stability report is not reliable in float32 (Lyapunov residual above its 1e-6 "
             "tolerance, sampled-loop radii ~1 from round-off); the points are NOT certified and the "
             "recommendation uses the training objective alone. Re-check with `jaxforce simulate --params ...` "
@@ -294,7 +299,7 @@ def prepare_run(out_dir: str | Path, cfg: TuneConfig, *, force: bool = False, re
 
 
 def _compare(st, b: dict, start_loss: float, tune_s: float, ratio: float | None, *, picked: str = "final",
-             returned_loss: float | None = None, base_ok: bool = True,
+             returned_loss: float | None = None, base_ok: bool = True, grad_ok: bool | None = None,
              grad_heldout: float | None = None, base_heldout: float | None = None) -> dict:
     per_step = st.history[0]["sims"]  # the eval at iteration i is of the point before step i
     gs = [(r["iteration"] * per_step, r["eval_exact"]) for r in st.history if "eval_exact" in r]
@@ -331,9 +336,9 @@ def _compare(st, b: dict, start_loss: float, tune_s: float, ratio: float | None,
         verdict = (f"The gradient tuner does NOT beat the baseline at equal simulations ({g_final:.4g} vs "
                    f"{b_final:.4g}) and never reaches the baseline's final objective.")
     if not base_ok:
-        verdict += (" The baseline's final point FAILS the stability certificate, whereas the gradient tuner's guard "
-                    "only accepts certified points, so the comparison is not like for like and the baseline's "
-                    "point is not recommended.")
+        verdict += " The baseline's final point FAILS the stability certificate and is not recommended"
+        verdict += ("; the gradient tuner's point passes it, so the comparison is not like for like." if grad_ok else
+                    "; so does the gradient tuner's point." if grad_ok is False else ".")
     if base_heldout is not None and grad_heldout is not None:
         better = "gradient tuner" if grad_heldout < base_heldout else "baseline"
         verdict += (f" On the held-out scenarios the {better} is better ({grad_heldout:.4g} for the gradient "

@@ -35,7 +35,8 @@ def markdown(rep: dict) -> str:
                  "there, so its z-gradient vanishes; widen the bound if the optimum lies beyond it.")
     if rep.get("certification_note"):
         L.append(f"**{rep['certification_note']}**")
-    L.append(f"Gradient tuner's point: `{rep['picked']}` iterate (certified: {rep.get('candidates_certified')}). "
+    L.append(f"Gradient tuner's point: `{rep['picked']}` iterate (certified on the training worlds, the tuner's "
+             f"own check: {rep.get('candidates_certified')}). "
              f"Recommended (`best_params.json`): **{rep.get('recommended')}** — the certified point with the lowest "
              "exact-sign training objective among start, gradient tuner (`tuned`) and baseline; held-out numbers "
              "are reported, never used to choose.")

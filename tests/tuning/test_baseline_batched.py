@@ -228,6 +228,12 @@ def test_headline_when_no_iterate_is_certified():
     assert "START" in v["verdict"] and "target met" not in v["verdict"] and v["grad_final"] == 6.0
     v = _compare(st, b, 6.0, 0.0, None, picked="final", returned_loss=2.0)
     assert v["grad_final"] == 2.0 and "does NOT beat" not in v["verdict"]
+    # An uncertified baseline point: the verdict says whether the gradient tuner's point is certified.
+    v = _compare(st, b, 6.0, 0.0, None, picked="final", returned_loss=2.0, base_ok=False, grad_ok=True)
+    assert "FAILS" in v["verdict"] and "passes it" in v["verdict"]
+    v = _compare(st, b, 6.0, 0.0, None, picked="final", returned_loss=2.0, base_ok=False, grad_ok=False)
+    assert "FAILS" in v["verdict"] and "so does the gradient tuner's point" in v["verdict"]
+    assert "passes it" not in v["verdict"]
 
 
 def test_history_figure_notes_clipping_and_a_pinned_bound(tmp_path):
