@@ -4,6 +4,8 @@
     python -m tuning.compare --problems paper,robust --seeds 5 --budget 1080 --out tuning/results/compare
     python -m tuning.compare --problems paper --seeds 2 --budget 108 --methods pathwise,cmaes --out /tmp/c  # smoke
     python -m tuning.compare --merge A/compare.json B/compare.json --out tuning/results/compare  # parallel parts
+    python -m tuning.compare --methods pathwise,cmaes --train-objective maxae=pnorm --train-objective p=16 \
+        --out tuning/results/compare_pnorm                          # gradients on a surrogate, scored on the true J
 
 Problems (``tuning/configs/compare/*.toml``: the shipped configs' tuned parameters and scenario kinds at a
 reduced scale, with their own noise and membrane seeds; held-out sets disjoint from training):
@@ -66,8 +68,31 @@ def _time_pair(fwd, grad, args, rounds=21):
     return _q(tf), _q(tg), _q([g / f for f, g in zip(tf, tg)])
 
 
+def train_objective_override(items: list[str]):
+    """``KEY=VALUE`` strings -> a function replacing those fields of an :class:`ObjectiveConfig`.
+
+    Raises :class:`jaxforce.ParameterError` on an unknown field or a value of the wrong kind; the
+    resulting config is checked by the caller, before anything compiles."""
+    from jaxforce import ParameterError
+
+    from .config import ObjectiveConfig
+
+    kinds = {f.name: type(f.default) for f in dataclasses.fields(ObjectiveConfig)}
+    changes = {}
+    for item in items:
+        key, sep, val = item.partition("=")
+        if not sep or key not in kinds or kinds[key] is tuple:
+            allowed = sorted(k for k, t in kinds.items() if t is not tuple)
+            raise ParameterError(f"--train-objective = {item!r}; allowed: KEY=VALUE with KEY one of {allowed}")
+        try:
+            changes[key] = kinds[key](val)
+        except ValueError:
+            raise ParameterError(f"--train-objective {key} = {val!r}; allowed: a {kinds[key].__name__}") from None
+    return lambda obj: dataclasses.replace(obj, **changes)
+
+
 def run_problem(name: str, path: str, seeds: list[int], budget: int | None, methods: list[str],
-                progress: bool = True) -> dict:
+                progress: bool = True, train_objective=None) -> dict:
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -85,6 +110,10 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
     train, _ = build_scenarios(cfg.train)
     heldout, _ = build_scenarios(cfg.heldout)
     tobj = make_objective(ctrl, rp, cfg.train, cfg.objective, checkpoint=True)
+    # What the gradient methods optimise: the problem's objective, or a surrogate of it (every value
+    # reported, pycma's included, is still the problem's own objective).
+    gcfg = train_objective(cfg.objective) if train_objective else cfg.objective
+    gobj = make_objective(ctrl, rp, cfg.train, gcfg, checkpoint=True) if gcfg != cfg.objective else tobj
     hobj = make_objective(ctrl, rp, cfg.heldout, cfg.objective, checkpoint=False)
     z0 = rp.init()
     n = count_scalars(z0)
@@ -95,14 +124,15 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
     ev = lambda zs: (np.asarray(ev_tr(stack(zs)), float).tolist(), np.asarray(ev_ho(stack(zs)), float).tolist())
     start_tr, start_ho = ev([z0])
     out = {"config": cfg.as_dict(), "config_path": path, "budget": B, "n_scalars": n, "n_train": train.size,
-           "n_heldout": heldout.size, "start": {"train": start_tr[0], "heldout": start_ho[0]}, "methods": {}}
+           "n_heldout": heldout.size, "start": {"train": start_tr[0], "heldout": start_ho[0]}, "methods": {},
+           "gradient_objective": dataclasses.asdict(gcfg) if gcfg != cfg.objective else None}
     # Cost: one forward pass of the training batch (S copies, as the batched steps run), and the pathwise
     # gradient in the tuner's mode for this dimension.
     forward = uses_forward_mode(cfg.optimizer, n)
     trains = stack([train] * S)
     b0 = jnp.asarray(cfg.optimizer.boundary_start, jnp.result_type(float))
     fwd = jax.jit(jax.vmap(lambda z, sc: tobj.loss(z, sc, b0)[0]))
-    grad = jax.jit(jax.vmap(lambda z, sc: value_and_grad(lambda y: tobj.loss(y, sc, b0), forward)(z)[1]))
+    grad = jax.jit(jax.vmap(lambda z, sc: value_and_grad(lambda y: gobj.loss(y, sc, b0), forward)(z)[1]))
     zs0 = stack([z0] * S)
     q_fwd, q_grad, q_ratio = _time_pair(fwd, grad, (zs0, trains))
     t_fwd, ratio = q_fwd["median"], q_ratio["median"]
@@ -154,7 +184,7 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
                 continue
             ocfg = dataclasses.replace(ocfg, iterations=iters)
             ocfg.check()
-            tu = Tuner(tobj, train, ocfg, 0)
+            tu = Tuner(gobj, train, ocfg, 0)
             bt = BatchedTuner(tu, [train] * S)
             states = bt.init([z0] * S, seeds)
             every = max(1, iters // N_EVAL)
@@ -252,7 +282,7 @@ def markdown(res: dict) -> str:
               f"scenarios, budget {p['budget']} simulations", "",
               f"Start: train {p['start']['train']:.4g}, held-out {p['start']['heldout']:.4g}. Pathwise gradient "
               f"({p['cost']['grad_mode']}): {p['cost']['grad_ratio']:.2f}x a forward pass of the batch "
-              f"({p['cost']['batch']} scenarios){_iqr(p['cost'])}.", "",
+              f"({p['cost']['batch']} scenarios){_iqr(p['cost'])}.", "", *_surrogate(res, p),
               "| method | sims/step | steps | x fwd | per sim | final train | final held-out | reach | vs pycma "
               "(train / held-out) | target |",
               "|---|---|---|---|---|---|---|---|---|---|"]
@@ -284,6 +314,17 @@ def markdown(res: dict) -> str:
           "highdim: reach pycma's final training objective within budget/5 simulations with held-out no worse. "
           "The plot `compare.png` shows medians and IQR bands against simulations used.", ""]
     return "\n".join(L)
+
+
+def _surrogate(res: dict, p: dict) -> list[str]:
+    """The note on a surrogate training objective of the gradient methods, where one was given."""
+    g = p.get("gradient_objective")
+    if not g:
+        return []
+    items = [a.split("=", 1) for a in res["meta"].get("train_objective", [])]
+    what = ", ".join(f"`{k} = {v}`" for k, v in items) or "another objective"
+    return [f"**The gradient methods trained on a surrogate** ({what}); every value below, pycma's "
+            "included, is the problem's own objective.", ""]
 
 
 def _iqr(cost: dict) -> str:
@@ -346,7 +387,7 @@ def merge(paths: list[str], out: Path) -> int:
                    "wall_s": max(part["meta"]["wall_s"] for part in parts),
                    "cpu_s": sum(part["meta"].get("cpu_s", 0.0) for part in parts),
                    "load_start": m0["load_start"], "load_end": max(part["meta"].get("load_end", 0) for part in parts),
-                   "cpu_count": m0.get("cpu_count"),
+                   "cpu_count": m0.get("cpu_count"), "train_objective": m0.get("train_objective", []),
                    "not_run": sorted({q for part in parts for q in part["meta"].get("not_run", [])}
                                      - set(res["problems"]))}
     res["manifest"] = parts[0]["manifest"]
@@ -367,6 +408,10 @@ def main(argv=None) -> int:
                     help="simulations per run (default: each problem config's baseline.budget)")
     ap.add_argument("--out", default="tuning/results/compare", help="output folder")
     ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--train-objective", action="append", default=[], metavar="KEY=VALUE",
+                    help="train the gradient methods on a surrogate: replace this field of each problem's "
+                         "[objective] (repeatable, e.g. maxae=pnorm p=16); every reported value, pycma's "
+                         "runs included, stays the problem's own objective")
     ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
                     help="only merge the problems of these compare.json files (runs of disjoint --problems, e.g. "
                          "in parallel processes) into OUT's compare.json/md/png")
@@ -396,6 +441,12 @@ def main(argv=None) -> int:
             raise ParameterError(f"--seeds = {a.seeds}; allowed: an integer >= 1")
         if a.budget is not None and a.budget < 1:
             raise ParameterError(f"--budget = {a.budget}; allowed: an integer >= 1 (simulations)")
+        override = train_objective_override(a.train_objective) if a.train_objective else None
+        if override:
+            from . import config as tconfig
+
+            for p in probs:
+                override(tconfig.load(PROBLEMS[p]).objective).check()
     except ParameterError as exc:
         print(f"python -m tuning.compare: error: {exc}", file=sys.stderr)
         return 2
@@ -407,9 +458,11 @@ def main(argv=None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     for i, p in enumerate(probs):
-        res["problems"][p] = run_problem(p, PROBLEMS[p], seeds, a.budget, meths, progress=not a.quiet)
+        res["problems"][p] = run_problem(p, PROBLEMS[p], seeds, a.budget, meths, progress=not a.quiet,
+                                         train_objective=override)
         # Written after every problem: an interrupted study keeps the problems it finished.
         res["meta"] = {"command": cmd.strip(), "seeds": seeds, "wall_s": time.perf_counter() - t0,
+                       "train_objective": a.train_objective,
                        "load_start": load, "load_end": os.getloadavg()[0], "cpu_count": os.cpu_count(),
                        "cpu_s": time.process_time(), "not_run": probs[i + 1:]}
         res["manifest"] = manifest({"problems": {q: PROBLEMS[q] for q in probs}, "methods": meths, "seeds": seeds,

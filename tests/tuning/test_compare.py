@@ -45,3 +45,23 @@ def test_compare_smoke_writes_every_file(tmp_path):
     assert set(p["methods"]) == {"pathwise", "cmaes"}
     assert p["cost"]["grad_ratio_iqr"][0] <= p["cost"]["grad_ratio"] <= p["cost"]["grad_ratio_iqr"][1]
     assert (out / "compare.md").exists() and (out / "compare.png").exists()
+
+
+def test_train_objective_override_replaces_fields_and_names_bad_input():
+    from jaxforce import ParameterError
+    from tuning.compare import train_objective_override
+    from tuning.config import ObjectiveConfig
+
+    base = ObjectiveConfig()
+    got = train_objective_override(["maxae=pnorm", "p=16"])(base)
+    assert got.maxae == "pnorm" and got.p == 16.0 and got.w_rmse == base.w_rmse
+    for bad, word in ((["bogus=1"], "bogus"), (["p"], "'p'"), (["p=abc"], "abc"), (["radius_forces=1"], "radius_forces")):
+        with pytest.raises(ParameterError, match=word):
+            train_objective_override(bad)
+
+
+def test_compare_cli_refuses_a_bad_surrogate_before_compiling():
+    run = subprocess.run([sys.executable, "-m", "tuning.compare", "--train-objective", "maxae=foo", "--out",
+                          "/nonexistent/never-written"], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 2
+    assert run.stderr.strip().count("\n") == 0 and "objective.maxae" in run.stderr and "foo" in run.stderr
