@@ -199,12 +199,14 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
                      "tuned": cert.certify(s.ctrl, p_tuned, world, sets)}
     if base_params is not None:
         certification["baseline"] = cert.certify(s.ctrl, base_params, world, sets)
+    for c in certification.values():
+        # float32: not decidable, see the note in the report
+        c["certified"] = cert.record_certified(c, cfg.optimizer.radius_max) if x64 else None
+    if base_params is not None:
         comparison = _compare(st, b, s.eval_train(z0), tune_s, grad_cost_ratio, picked=pick,
                               returned_loss=exact_loss.get(pick, s.eval_train(z0)),
-                              base_ok=(not jax.config.jax_enable_x64) or cert.record_certified(
-                                  certification["baseline"], cfg.optimizer.radius_max),
-                              grad_ok=None if not jax.config.jax_enable_x64 else cert.record_certified(
-                                  certification["tuned"], cfg.optimizer.radius_max),
+                              base_ok=certification["baseline"]["certified"] is not False,
+                              grad_ok=certification["tuned"]["certified"],
                               grad_heldout=certification["tuned"]["sets"]["heldout"]["loss"],
                               base_heldout=certification["baseline"]["sets"]["heldout"]["loss"])
     stab_table = jaxforce.stability_report(s.ctrl, p_tuned, world).table()
@@ -216,11 +218,6 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
     # Recommended parameters: the certified point with the lowest exact training objective among the
     # gradient tuner's, the baseline's and the start (held-out numbers are reported, never used to choose).
     train_loss = {w: c["sets"]["train"]["loss"] for w, c in certification.items()}
-    rmax = cfg.optimizer.radius_max
-    for c in certification.values():
-        c["certified"] = cert.record_certified(c, rmax)
-        if not x64:
-            c["certified"] = None  # float32: not decidable, see the note in the report
     usable = [w for w, c in certification.items() if (c["certified"] or not x64) and math.isfinite(train_loss[w])]
     recommended = min(usable, key=train_loss.get) if usable else "start"
     chosen = {"start": p_start, "tuned": p_tuned, "baseline": base_params}[recommended]
