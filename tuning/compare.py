@@ -113,7 +113,8 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
     # What the gradient methods optimise: the problem's objective, or a surrogate of it (every value
     # reported, pycma's included, is still the problem's own objective).
     gcfg = train_objective(cfg.objective) if train_objective else cfg.objective
-    gobj = make_objective(ctrl, rp, cfg.train, gcfg, checkpoint=True) if gcfg != cfg.objective else tobj
+    surrogate = gcfg != cfg.objective
+    gobj = make_objective(ctrl, rp, cfg.train, gcfg, checkpoint=True) if surrogate else tobj
     hobj = make_objective(ctrl, rp, cfg.heldout, cfg.objective, checkpoint=False)
     z0 = rp.init()
     n = count_scalars(z0)
@@ -125,7 +126,7 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
     start_tr, start_ho = ev([z0])
     out = {"config": cfg.as_dict(), "config_path": path, "budget": B, "n_scalars": n, "n_train": train.size,
            "n_heldout": heldout.size, "start": {"train": start_tr[0], "heldout": start_ho[0]}, "methods": {},
-           "gradient_objective": dataclasses.asdict(gcfg) if gcfg != cfg.objective else None}
+           "gradient_objective": dataclasses.asdict(gcfg) if surrogate else None}
     # Cost: one forward pass of the training batch (S copies, as the batched steps run), and the pathwise
     # gradient in the tuner's mode for this dimension.
     forward = uses_forward_mode(cfg.optimizer, n)
@@ -282,7 +283,7 @@ def markdown(res: dict) -> str:
               f"scenarios, budget {p['budget']} simulations", "",
               f"Start: train {p['start']['train']:.4g}, held-out {p['start']['heldout']:.4g}. Pathwise gradient "
               f"({p['cost']['grad_mode']}): {p['cost']['grad_ratio']:.2f}x a forward pass of the batch "
-              f"({p['cost']['batch']} scenarios){_iqr(p['cost'])}.", "", *_surrogate(res, p),
+              f"({p['cost']['batch']} scenarios){_iqr(p['cost'])}.", "", *_surrogate(p),
               "| method | sims/step | steps | x fwd | per sim | final train | final held-out | reach | vs pycma "
               "(train / held-out) | target |",
               "|---|---|---|---|---|---|---|---|---|---|"]
@@ -316,13 +317,14 @@ def markdown(res: dict) -> str:
     return "\n".join(L)
 
 
-def _surrogate(res: dict, p: dict) -> list[str]:
+def _surrogate(p: dict) -> list[str]:
     """The note on a surrogate training objective of the gradient methods, where one was given."""
     g = p.get("gradient_objective")
     if not g:
         return []
-    items = [a.split("=", 1) for a in res["meta"].get("train_objective", [])]
-    what = ", ".join(f"`{k} = {v}`" for k, v in items) or "another objective"
+    own = p["config"]["objective"]
+    what = ", ".join(f"`{k} = {v:g}`" if isinstance(v, float) else f"`{k} = {v}`"
+                     for k, v in g.items() if v != own.get(k))
     return [f"**The gradient methods trained on a surrogate** ({what}); every value below, pycma's "
             "included, is the problem's own objective.", ""]
 
@@ -387,7 +389,7 @@ def merge(paths: list[str], out: Path) -> int:
                    "wall_s": max(part["meta"]["wall_s"] for part in parts),
                    "cpu_s": sum(part["meta"].get("cpu_s", 0.0) for part in parts),
                    "load_start": m0["load_start"], "load_end": max(part["meta"].get("load_end", 0) for part in parts),
-                   "cpu_count": m0.get("cpu_count"), "train_objective": m0.get("train_objective", []),
+                   "cpu_count": m0.get("cpu_count"),
                    "not_run": sorted({q for part in parts for q in part["meta"].get("not_run", [])}
                                      - set(res["problems"]))}
     res["manifest"] = parts[0]["manifest"]
@@ -462,7 +464,6 @@ def main(argv=None) -> int:
                                          train_objective=override)
         # Written after every problem: an interrupted study keeps the problems it finished.
         res["meta"] = {"command": cmd.strip(), "seeds": seeds, "wall_s": time.perf_counter() - t0,
-                       "train_objective": a.train_objective,
                        "load_start": load, "load_end": os.getloadavg()[0], "cpu_count": os.cpu_count(),
                        "cpu_s": time.process_time(), "not_run": probs[i + 1:]}
         res["manifest"] = manifest({"problems": {q: PROBLEMS[q] for q in probs}, "methods": meths, "seeds": seeds,
