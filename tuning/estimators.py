@@ -166,12 +166,18 @@ def _shrink(V, K: int):
     return w * V + (1 - w) * jnp.mean(V)
 
 
-def _barrier(obj: Objective, z: dict, sc: Scenarios, boundary, forward: bool):
-    """``(value, z-gradient)`` of the objective's certificate barrier, if it has one (else ``None``)."""
-    if getattr(getattr(obj, "cfg", None), "w_radius", 0.0) <= 0 or not hasattr(obj, "barrier"):
-        return None
-    (v, _), g = value_and_grad(lambda y: (obj.barrier(obj.params_at(y, boundary), sc), None), forward)(z)
-    return v, g
+def _has_barrier(obj: Objective) -> bool:
+    return getattr(getattr(obj, "cfg", None), "w_radius", 0.0) > 0 and hasattr(obj, "barrier")
+
+
+def _plus_barrier(obj: Objective, z: dict, sc: Scenarios, boundary, forward: bool, loss, g: dict):
+    """``(loss, g)`` plus the certificate barrier's value and ``z``-gradient at ``z`` itself (not shifted,
+    not clipped), as :meth:`tuning.objective.Objective.loss` adds it, for the estimates built from the
+    per-scenario runs; unchanged when the objective has no barrier."""
+    if not _has_barrier(obj):
+        return loss, g
+    (v, _), gb = value_and_grad(lambda y: (obj.barrier(obj.params_at(y, boundary), sc), None), forward)(z)
+    return loss + v, {k: a + gb[k] for k, a in g.items()}
 
 
 def _windowed(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, boundary, dz: dict | None, forward: bool):
@@ -204,13 +210,15 @@ def estimate(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, bound
     e, clip = cfg.estimator, cfg.scenario_clip
     zero = jnp.zeros((), jnp.result_type(float))
     info = {"alpha": zero, "fallback": zero, "trimmed": zero}
+
+    def done(loss, per, g):  # an estimate built from the per-scenario runs: add the barrier, as Objective.loss does
+        loss, g = _plus_barrier(obj, z, sc, boundary, forward, loss, g)
+        return loss, per, g, info
+
     if e == "windowed":
         f, per, G = _windowed(cfg, obj, z, sc, boundary, dz, forward)
         loss, gg = _combine(obj, f, G, clip)
-        bar = _barrier(obj, z, sc, boundary, forward)  # as Objective.loss: the barrier at z (not shifted)
-        if bar is not None:
-            loss, gg = loss + bar[0], {k: v + bar[1][k] for k, v in gg.items()}
-        return loss, per, gg, info
+        return done(loss, per, gg)
     if e == "pathwise" or (e == "smoothing" and clip <= 0):
         if clip > 0:
             loss, per, g = obj.loss_and_grad(z, sc, boundary, clip, dz, forward)
@@ -224,7 +232,7 @@ def estimate(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, bound
             return obj.aggregate(jnp.mean(f, axis=1)), per
 
         (loss, per), g = value_and_grad(smoothed, forward)(z)
-        return loss, per, g, info
+        return done(loss, per, g)
     if e in ("smoothing", "trimmed"):
         f, per, g = _runs_grads(obj, z, sc, boundary, dz, forward)
         F = jnp.mean(f, axis=1)
@@ -235,7 +243,7 @@ def estimate(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, bound
             keep = (norms <= cfg.trim_factor * jnp.median(norms)).astype(F.dtype)
             info["trimmed"] = 1.0 - jnp.mean(keep)
         loss, gg = _combine(obj, F, G, clip, keep)
-        return loss, per, gg, info
+        return done(loss, per, gg)
     K = next(iter(dz.values())).shape[1]
     sig2 = jnp.square(sigma)
     if e == "zero_order":
@@ -244,7 +252,7 @@ def estimate(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, bound
         q = {k: ((fp - fm) / (2 * sig2)).reshape(fp.shape + (1,) * (v.ndim - 2)) * v for k, v in dz.items()}
         G = {k: jnp.mean(v, axis=1) for k, v in q.items()}
         loss, gg = _combine(obj, 0.5 * jnp.mean(fp + fm, axis=1), G, clip)
-        return loss, per, gg, info
+        return done(loss, per, gg)
     # alpha_order
     fp, per, gp = _runs_grads(obj, z, sc, boundary, dz, forward)
     fm, _, gm = _runs_grads(obj, z, sc, boundary, _neg(dz), forward)
@@ -267,7 +275,7 @@ def estimate(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, bound
     info["alpha"] = jnp.mean(alpha)
     info["fallback"] = jnp.mean((~ok).astype(alpha.dtype))
     loss, gg = _combine(obj, 0.5 * jnp.mean(fp + fm, axis=1), G, clip)
-    return loss, per, gg, info
+    return done(loss, per, gg)
 
 
 def candidate_loss(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, boundary, dz: dict | None):
@@ -277,6 +285,10 @@ def candidate_loss(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios,
         return obj.loss(z, sc, boundary, dz)[0]
     fp, _ = _runs_values(obj, z, sc, boundary, dz)
     if e in ("smoothing", "trimmed"):
-        return obj.aggregate(jnp.mean(fp, axis=1))
-    fm, _ = _runs_values(obj, z, sc, boundary, _neg(dz))
-    return obj.aggregate(0.5 * jnp.mean(fp + fm, axis=1))
+        F = jnp.mean(fp, axis=1)
+    else:
+        fm, _ = _runs_values(obj, z, sc, boundary, _neg(dz))
+        F = 0.5 * jnp.mean(fp + fm, axis=1)
+    if _has_barrier(obj):  # the barrier at z, as the estimate has it
+        return obj.aggregate(F) + obj.barrier(obj.params_at(z, boundary), sc)
+    return obj.aggregate(F)

@@ -4,6 +4,7 @@ for the statistical tests of the gradient estimators, the baseline's budget, res
 from __future__ import annotations
 
 import dataclasses
+from types import SimpleNamespace
 from typing import Any, NamedTuple
 
 import jax
@@ -47,13 +48,24 @@ class _Values:
 class Fake:
     """``l_i(z) = 0.5 sum (x - c_i)^2 w + amp sum sin(x + phi_i)`` over the flattened ``z`` (``kind="smooth"``),
     or a unit step ``l_i(z) = H(x_0)`` (``kind="step"``: pathwise gradient 0, smoothed derivative the Gaussian
-    density); ``nan_grad``: finite losses with a NaN gradient; ``nan_value``: scenario 0's loss is NaN."""
+    density); ``nan_grad``: finite losses with a NaN gradient; ``nan_value``: scenario 0's loss is NaN;
+    ``w_radius > 0``: the loss adds :meth:`barrier`, as :meth:`tuning.objective.Objective.loss` adds the certificate's."""
 
     kind: str = "smooth"
     amp: float = 0.05
     nan_grad: bool = False
     nan_value: bool = False
+    w_radius: float = 0.0
     reparam: Any = _Values()
+
+    @property
+    def cfg(self):
+        return SimpleNamespace(w_radius=self.w_radius)
+
+    def barrier(self, params, sc: Sc):
+        """A smooth stand-in for the certificate's barrier: ``w_radius mean(c_0) |x|^2``, at the unshifted point."""
+        x = jnp.concatenate([jnp.ravel(params[k]) for k in sorted(params)])
+        return self.w_radius * jnp.mean(sc.c[:, 0]) * jnp.sum(jnp.square(x))
 
     def params_at(self, z, boundary):
         return z
@@ -91,7 +103,7 @@ class Fake:
             per = jax.vmap(lambda s: self.one(z, s))(sc)
         else:
             per = jax.vmap(lambda d, s: self.one(_shift(z, d), s))(dz, sc)
-        return self.aggregate(per.J), per
+        return self.aggregate(per.J) + self.barrier(z, sc), per
 
     def loss_and_grad(self, *a, **k):  # pragma: no cover - the clipped legacy path is tested on the simulator
         raise NotImplementedError

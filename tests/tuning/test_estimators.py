@@ -60,6 +60,28 @@ def test_estimators_unbiased_on_a_smooth_problem(name):
         np.testing.assert_allclose(g[0], exact, rtol=1e-12)
 
 
+@pytest.mark.parametrize("forward", [False, True])
+@pytest.mark.parametrize("name", ESTIMATORS)
+def test_every_estimator_adds_the_barrier_at_z(name, forward):
+    # The objective's certificate barrier is part of the loss every estimator descends and the guard compares:
+    # with the same offsets, switching it on adds exactly its value at z and its gradient (not smoothed).
+    sc = scenarios(6, 3)
+    z = {"a": jnp.asarray(0.2), "b": jnp.asarray([-0.3, 0.6])}
+    cfg = _cfg(name)
+    on, off = Fake(w_radius=2.0), Fake()
+    sigma = jnp.asarray(0.05)
+    dz = estimators.offsets(cfg, jax.random.PRNGKey(3), z, sc.size, 0.05) if cfg.smooth else None
+    l1, _, g1, _ = estimators.estimate(cfg, on, z, sc, 0.0, dz, sigma, forward)
+    l0, _, g0, _ = estimators.estimate(cfg, off, z, sc, 0.0, dz, sigma, forward)
+    bar = lambda y: on.barrier(y, sc)
+    assert float(bar(z)) > 0.1
+    np.testing.assert_allclose(float(l1 - l0), float(bar(z)), rtol=1e-12)
+    assert_tree_allclose(jax.tree_util.tree_map(lambda a, b: a - b, g1, g0), jax.grad(bar)(z), rtol=1e-10, atol=1e-12)
+    c1 = estimators.candidate_loss(cfg, on, z, sc, 0.0, dz)
+    c0 = estimators.candidate_loss(cfg, off, z, sc, 0.0, dz)
+    np.testing.assert_allclose(float(c1 - c0), float(bar(z)), rtol=1e-12)
+
+
 @pytest.mark.parametrize("name", ["zero_order", "alpha_order"])
 def test_zero_order_and_blend_converge_to_the_smoothed_derivative_of_a_step(name):
     # l(z) = H(z): the pathwise derivative is 0 everywhere; the Gaussian-smoothed objective is Phi(z / sigma),
