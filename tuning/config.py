@@ -506,8 +506,12 @@ def from_dict(data: dict) -> TuneConfig:
     if unknown:
         raise ParameterError(f"config: unknown key(s) {unknown}; allowed: {sorted(_TOP)}")
     tune = data.get("tune", {})
-    if not isinstance(tune, dict) or set(tune) - {"params", "bounds", "transforms", "rbf_box"}:
-        raise ParameterError("config [tune] allows params, bounds, transforms, rbf_box")
+    allowed = ["bounds", "params", "rbf_box", "transforms"]
+    if not isinstance(tune, dict):
+        raise ParameterError(f"config: tune = {tune!r} must be a table; allowed keys: {allowed}")
+    if set(tune) - set(allowed):
+        hint = " (start_params is a top-level key)" if "start_params" in tune else ""
+        raise ParameterError(f"config [tune]: unknown key(s) {sorted(set(tune) - set(allowed))}{hint}; allowed: {allowed}")
     out = data.get("output", {})
     if set(out) - {"dir", "checkpoint_every"}:
         raise ParameterError(f"config [output]: unknown key(s) {sorted(set(out) - {'dir', 'checkpoint_every'})}")
