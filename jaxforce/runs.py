@@ -26,6 +26,7 @@ from .analysis.metrics import as_dict, metrics
 from .reference import Reference, check_nonzero, describe, paper_duration
 from .simulate import SimOptions, Trajectory, diverged, n_steps_for, simulate
 from .analysis.stability import stability_report
+from .analysis.status import parse_items, thresholds_from
 from .validation import ParameterError, check_int, check_range
 from .world.presets import check_start, world
 
@@ -51,6 +52,8 @@ class SimulateConfig:
       substeps: RK4 substeps per sample (``None``: the preset's).
       delay: computational delay in samples (``None``: the preset's).
       allow_unstable: simulate gains that fail the Hurwitz test.
+      status: status thresholds as ``KEY=VALUE`` strings (:class:`jaxforce.StatusThresholds`
+        fields; ``()``: the defaults; docs/statuses.md).
     """
 
     controller: str = "proposed"
@@ -69,6 +72,11 @@ class SimulateConfig:
     substeps: int | None = None
     delay: int | None = None
     allow_unstable: bool = False
+    status: tuple[str, ...] = ()
+
+    def options(self, **kw) -> SimOptions:
+        """The :class:`SimOptions` of this run (its status thresholds; ``kw``: other fields)."""
+        return SimOptions(status=thresholds_from(parse_items(self.status or ()), "--status"), **kw)
 
 
 def build(cfg: SimulateConfig):
@@ -81,6 +89,7 @@ def build(cfg: SimulateConfig):
     """
     check_int("SimulateConfig", "seeds", cfg.seeds, 1, 10_000)
     check_int("SimulateConfig", "seed", cfg.seed, 0, 2**31 - 1 - cfg.seeds)
+    cfg.options()  # the status thresholds
     for name in ("freq", "peak", "offset", "x0"):
         check_range("SimulateConfig", name, getattr(cfg, name))
     ctrl = controller(cfg.controller)
@@ -107,7 +116,11 @@ def fingerprint_config(cfg: SimulateConfig, built: tuple | None = None) -> dict:
 
     ``built``: the result of :func:`build` if the caller has it."""
     ctrl, params, w, ref, duration = built or build(cfg)
-    return {"simulate": {k: v for k, v in dataclasses.asdict(cfg).items() if k != "params_file"},
+    # (no thresholds given: the key is left out, so run folders written before --status existed still resume)
+    sim = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "params_file" and not (k == "status" and not v)}
+    if cfg.status:
+        sim["status_thresholds"] = dataclasses.asdict(cfg.options().status)
+    return {"simulate": sim,
             "controller": ctrl.name, "params": to_dict(params), "world": to_dict(w), "reference": to_dict(ref),
             "duration": duration, "x64": bool(jax.config.jax_enable_x64)}
 
@@ -158,14 +171,14 @@ def run_simulation(cfg: SimulateConfig, built: tuple | None = None) -> RunOutput
     """Simulate ``cfg`` (all seeds batched with vmap) and check stability (``built``: see :func:`build`)."""
     ctrl, params, w, ref, duration = built or build(cfg)
     key = jax.random.PRNGKey(cfg.seed)
-    res = simulate(ctrl, params, w, ref, key, duration=duration, x0=cfg.x0, allow_unstable=True)
+    res = simulate(ctrl, params, w, ref, key, duration=duration, x0=cfg.x0, options=cfg.options(), allow_unstable=True)
     seed_metrics = [as_dict(metrics(res))]
     seed_status = [_status(cfg.seed, res.status, w.Ts)]
     if cfg.seeds > 1:
         keys = jax.vmap(jax.random.PRNGKey)(np.arange(cfg.seed + 1, cfg.seed + cfg.seeds))
         batch = jax.vmap(
             lambda k: simulate(ctrl, params, w, ref, k, duration=duration, x0=cfg.x0,
-                               options=SimOptions(record=False), allow_unstable=True)
+                               options=cfg.options(record=False), allow_unstable=True)
         )(keys)
         mb = as_dict(metrics(batch))
         seed_metrics += [{k: v[i] for k, v in mb.items()} for i in range(cfg.seeds - 1)]

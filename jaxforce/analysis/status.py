@@ -49,12 +49,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import NamedTuple
+from typing import Any, Iterable, Mapping, NamedTuple
 
 import jax.numpy as jnp
 from jax import Array
 
-from ..validation import check_range
+from ..validation import ParameterError, check_range
 
 OK, NONFINITE, BOUND, LIMIT_CYCLE, CONTACT_LOST, SATURATED, LARGE_ERROR = range(7)
 STATUS_NAMES = {
@@ -120,12 +120,55 @@ class StatusThresholds:
         w = "StatusThresholds"
         check_range(w, "cycle_window", self.cycle_window, 0.0, 1e5, lo_open=True)
         check_range(w, "large_error", self.large_error, 0.0, 1e6, lo_open=True)
-        check_range(w, "cycle_band", self.cycle_band, 0.0, self.large_error, lo_open=True)  # swapped: band > large
+        check_range(w, "cycle_band", self.cycle_band, 0.0, 1e6, lo_open=True)
+        if self.cycle_band > self.large_error:  # swapped: an oscillation band wider than "no tracking at all"
+            raise ParameterError(f"{w}.cycle_band = {self.cycle_band!r} is above {w}.large_error = {self.large_error!r} "
+                                 f"(swapped?); allowed range (0, large_error = {self.large_error!r}]")
         check_range(w, "cycle_rate", self.cycle_rate, 0.0, 1e6, lo_open=True)
         check_range(w, "contact_force", self.contact_force, 0.0, 1.0, hi_open=True)
         check_range(w, "contact_time", self.contact_time, 0.0, 1e5)
         check_range(w, "saturation_share", self.saturation_share, 0.0, 1.0)
         check_range(w, "scale_floor", self.scale_floor, 0.0, 1e6, lo_open=True)
+
+
+THRESHOLD_FIELDS = tuple(f.name for f in dataclasses.fields(StatusThresholds))
+"""The fields of :class:`StatusThresholds`, in their order."""
+
+
+def thresholds_from(mapping: Mapping[str, Any], where: str = "status") -> StatusThresholds:
+    """:class:`StatusThresholds` from ``{field: number}`` (a TOML ``[status]`` table, or the CLI's
+    ``--status KEY=VALUE`` flags via :func:`parse_items`); unset fields keep their defaults.
+
+    Raises :class:`jaxforce.ParameterError` (one line: the field, the value, the allowed range or
+    names) on an unknown field, a value that is not a number, or one out of range (negative,
+    ``cycle_band`` above ``large_error``, ...), before anything compiles."""
+    if not isinstance(mapping, Mapping):
+        raise ParameterError(f"{where} = {mapping!r} must be a table of status thresholds; allowed: {THRESHOLD_FIELDS}")
+    unknown = sorted(set(mapping) - set(THRESHOLD_FIELDS))
+    if unknown:
+        raise ParameterError(f"{where}: unknown status threshold(s) {unknown}; allowed: {list(THRESHOLD_FIELDS)}")
+    kw = {}
+    for k, v in mapping.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ParameterError(f"{where}.{k} = {v!r} must be a finite number (docs/statuses.md)")
+        kw[k] = float(v)
+    return StatusThresholds(**kw)
+
+
+def parse_items(items: Iterable[str], where: str = "--status") -> dict[str, float]:
+    """``["cycle_band=0.05", ...]`` -> ``{"cycle_band": 0.05, ...}`` (values checked by :func:`thresholds_from`)."""
+    out: dict[str, float] = {}
+    for item in items:
+        key, sep, val = str(item).partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ParameterError(f"{where} {item!r} must be KEY=VALUE, e.g. {where} cycle_band=0.05; "
+                                 f"allowed keys: {list(THRESHOLD_FIELDS)}")
+        try:
+            out[key] = float(val)
+        except ValueError:
+            raise ParameterError(f"{where} {key} = {val!r} must be a number") from None
+    return out
 
 
 class Limits(NamedTuple):

@@ -39,6 +39,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "[-0.01, 0.01] m (< 0: start out of contact; default: 0, touching)")
     p.add_argument("--substeps", type=int, default=None, help="RK4 substeps per sample (default: the preset's, 10)")
     p.add_argument("--delay", type=int, default=None, help="computational delay, samples (default: the preset's)")
+    p.add_argument("--status", action="append", default=None, metavar="KEY=VALUE",
+                   help="status threshold (repeatable; a jaxforce.StatusThresholds field, e.g. cycle_band=0.05; "
+                        "see docs/statuses.md)")
     p.add_argument("--allow-unstable", action="store_true", help="simulate gains that fail the Hurwitz test")
     p.add_argument("--dtype", choices=("float64", "float32"), default="float64",
                    help="floating-point precision (default: float64)")
@@ -66,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
     formats = parse_formats(args.format)  # checked even with --no-plot: bad input is never ignored
     check_dpi(args.dpi)
     fields = SimulateConfig.__dataclass_fields__
-    cfg = SimulateConfig(**{k: v for k, v in vars(args).items() if k in fields})
+    cfg = SimulateConfig(**{k: v for k, v in vars(args).items() if k in fields and k != "status"},
+                         status=tuple(args.status or ()))
     built = build(cfg)  # every check, before anything compiles
     rd = prepare(args.out, fingerprint_config(cfg, built), command="simulate", force=args.force,
                         resume=args.resume)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 
@@ -60,6 +61,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--num-processes", type=int, default=None, help="with --coordinator: number of processes")
     p.add_argument("--process-id", type=int, default=None, help="with --coordinator: this process's index")
     p.add_argument("--force-limit", type=float, default=None, help="|F| above this (N) marks a run diverged (default 50)")
+    p.add_argument("--status", action="append", dest="status", default=None, metavar="KEY=VALUE",
+                   help="status threshold (repeatable; a jaxforce.StatusThresholds field, e.g. cycle_band=0.05, "
+                        "saturation_share=0.2; see docs/statuses.md); replaces that field of the config's [status]")
     p.add_argument("--metric", default=None, help="pass criterion metric (default maxae)")
     p.add_argument("--threshold", type=float, default=None, help="pass if metric <= threshold (default 0.02 N = 10 %% of 0.2 N)")
     p.add_argument("--cvar-alpha", type=float, default=None, help="CVaR level (default 0.9: mean of the worst 10 %%)")
@@ -109,6 +113,8 @@ def _controllers(args: argparse.Namespace) -> tuple[str, ...] | None:
 
 def _overrides(args: argparse.Namespace, sweep) -> dict:
     """SweepConfig fields from the flags (``None``: not given, the config file or the default applies)."""
+    from ..analysis.status import parse_items
+
     ov = {
         "controllers": _controllers(args),
         "world": args.world, "membrane": args.membrane, "freq": args.freq, "peak": args.peak,
@@ -122,6 +128,7 @@ def _overrides(args: argparse.Namespace, sweep) -> dict:
         "heatmap": tuple(h.strip() for h in args.heatmap.split(",")) if args.heatmap else None,
         "formats": tuple(f.strip().lower() for f in args.formats.split(",")) if args.formats is not None else None,
         "params_files": sweep.params_files_from_paths(args.params_files) if args.params_files else None,
+        "status": parse_items(args.status) if args.status else None,
     }
     if args.random is not None or args.lhs is not None:
         ov["sampler"] = "random" if args.random is not None else "lhs"
@@ -201,10 +208,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     human = sys.stderr if args.json else sys.stdout
     print(sweep.format_summary(r.summary), file=human)
-    print(
-        f"\n{r.n_computed} chunk(s) computed, {r.n_reused} reused; compile {r.compile_s:.1f} s, "
-        f"run {r.run_s:.1f} s ({r.throughput:.0f} simulations/s)", file=human,
-    )
+    rate = f" ({r.throughput:.0f} simulations/s)" if r.n_computed and math.isfinite(r.throughput) else ""
+    print(f"\n{r.n_computed} chunk(s) computed, {r.n_reused} reused; compile {r.compile_s:.1f} s, "
+          f"run {r.run_s:.1f} s{rate}", file=human)
     print("wrote " + ", ".join(str(f) for f in r.files), file=human)
     for name, s in r.summary.items():
         if s["n_failed"]:

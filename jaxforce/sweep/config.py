@@ -13,6 +13,7 @@ import os
 from pathlib import Path
 from typing import Any, Iterable
 
+from ..analysis.status import StatusThresholds, thresholds_from
 from ..validation import ParameterError, check_choice, check_int, check_range
 from .design import Axis, Range, count, number
 from .targets import canonical
@@ -55,6 +56,8 @@ class SweepConfig:
         80 % of an accelerator's free memory).
       too_large: ``"shrink"`` the chunk to fit memory (saying so) or ``"refuse"``.
       force_limit, effort_window: :class:`jaxforce.SimOptions` fields.
+      status: the status detectors' thresholds (:class:`jaxforce.StatusThresholds`; TOML ``[status]``,
+        CLI ``--status KEY=VALUE``; docs/statuses.md). They decide each run's status, hence its pass.
       metric, threshold: pass criterion ``metric <= threshold`` (default MaxAE <= 0.02 N, 10 % of 0.2 N).
       cvar_alpha: CVaR level (mean of the worst ``1 - alpha`` fraction).
       heatmap: two parameter paths for the heatmaps (``None``: the first two axes).
@@ -83,6 +86,7 @@ class SweepConfig:
     too_large: str = "shrink"
     force_limit: float = 50.0
     effort_window: float = 5.0
+    status: StatusThresholds = StatusThresholds()
     metric: str = "maxae"
     threshold: float = 0.02
     cvar_alpha: float = 0.9
@@ -97,6 +101,8 @@ class SweepConfig:
             v = number(f"{w}.{name}", getattr(self, name))
             check_range(w, name, v, lo, hi, lo_open=lo_open, hi_open=name == "cvar_alpha")
             object.__setattr__(self, name, v)
+        if not isinstance(self.status, StatusThresholds):
+            object.__setattr__(self, "status", thresholds_from(self.status, f"{w}.status"))
         if self.memory_limit is not None:
             check_range(w, "memory_limit", number(f"{w}.memory_limit", self.memory_limit), 0.0, lo_open=True)
         check_int(w, "chunk_size", self.chunk_size, 1, 10**7)
@@ -145,6 +151,11 @@ def load_config(path: str | os.PathLike, **overrides: Any) -> SweepConfig:
         n = 256
         [sample.ranges]              # [lo, hi] or {lo, hi, log}
         "params.b_hat" = {lo = 0.1, hi = 0.4}
+        [status]                     # status thresholds (jaxforce.StatusThresholds fields)
+        cycle_band = 0.1
+
+    ``overrides["status"]``, a ``{field: value}`` mapping (``--status KEY=VALUE``), replaces single
+    fields of the file's ``[status]``.
     """
     from ..io import read_mapping
 
@@ -198,6 +209,15 @@ def config_from_dict(data: dict, where: str = "config", **overrides: Any) -> Swe
         kw["ranges"] = tuple(_range(where, name, spec) for name, spec in ranges.items())
         if sample:
             raise ParameterError(f"{where}: unknown key(s) in [sample]: {sorted(sample)}; allowed: method, n, ranges")
+    overrides = dict(overrides)
+    status = data.pop("status", None)
+    if status is not None or overrides.get("status"):
+        if status is not None and not isinstance(status, dict):
+            raise ParameterError(f"{where}: [status] = {status!r} must be a table of status thresholds, "
+                                 "e.g. cycle_band = 0.1 (docs/statuses.md)")
+        kw["status"] = thresholds_from({**(status or {}), **(overrides.pop("status", None) or {})},
+                                       f"{where}: [status]")
+    overrides.pop("status", None)
     params = data.pop("params", None)
     if params is not None and not isinstance(params, dict):
         raise ParameterError(f"{where}: [params] = {params!r} must be a table of controller = \"parameter file\"")
@@ -206,11 +226,11 @@ def config_from_dict(data: dict, where: str = "config", **overrides: Any) -> Swe
             raise ParameterError(f"{where}: params.{k} = {v!r} must be the path of a parameter file (a string)")
     if params:
         kw["params_files"] = tuple((str(k), str(v)) for k, v in params.items())
-    inner = {"grid", "ranges", "params_files", "sampler", "n_samples"}
+    inner = {"grid", "ranges", "params_files", "sampler", "n_samples", "status"}
     fields = {f.name for f in dataclasses.fields(SweepConfig)} - inner
     for k, v in data.items():
         if k not in fields:
-            raise ParameterError(f"{where}: unknown key {k!r}; allowed: {sorted(fields)} and [grid], [sample], [params]")
+            raise ParameterError(f"{where}: unknown key {k!r}; allowed: {sorted(fields)} and [grid], [sample], [params], [status]")
         kw[k] = tuple(v) if isinstance(v, list) else v
     kw.update({k: v for k, v in overrides.items() if v is not None})
     return SweepConfig(**kw)

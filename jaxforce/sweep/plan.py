@@ -146,7 +146,7 @@ def plan(config: SweepConfig, *, n_devices: int | None = None) -> SweepPlan:
         )
     world = load_world(cfg.world, cfg.membrane)
     reference = Reference(peak=cfg.peak, freq=cfg.freq, offset=cfg.offset, kind="sinusoid")
-    options = SimOptions(record=False, force_limit=cfg.force_limit, effort_window=cfg.effort_window)
+    options = SimOptions(record=False, force_limit=cfg.force_limit, effort_window=cfg.effort_window, status=cfg.status)
     n_steps = n_steps_for(cfg.duration, world)
     ctrls = load_controllers(cfg)
     T.check_range_limits(cfg.ranges)

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from .._pytree import to_dict
+from ..analysis.status import StatusThresholds
 from ..io import atomic_savez
 from ..rundir import RunDir
 from ..rundir import fingerprint as config_fingerprint
@@ -68,6 +69,8 @@ def run_record(p: SweepPlan) -> dict:
     fingerprint (:func:`fingerprint`: the resolved world, reference, design values and seeds).
     """
     cfg = {k: v for k, v in p.config.as_dict().items() if k not in _NOT_RECORDED}
+    if p.config.status == StatusThresholds():  # (the default: left out, so folders from before [status] resume;
+        del cfg["status"]                       # the chunk fingerprints hold the thresholds either way)
     return {"config": cfg, "params": {n: to_dict(prm) for n, _, prm in p.controllers},
             "resolved_fingerprint": {n: fingerprint(p, n, prm) for n, _, prm in p.controllers}}
 

@@ -1,5 +1,7 @@
 """Status detectors: each flags the run it is meant for, at about the right step, and only that run."""
 
+import dataclasses
+
 import jax
 import numpy as np
 import pytest
@@ -9,6 +11,7 @@ from jaxforce.simulate import (
     CONTACT_LOST, LARGE_ERROR, LIMIT_CYCLE, NONFINITE, BOUND, OK, SATURATED, STATUS_NAMES, StatusThresholds,
     diagnosed, is_diagnosed, is_diverged,
 )
+from jaxforce.analysis.status import THRESHOLD_FIELDS, parse_items, thresholds_from
 
 CTRL = jf.controller("proposed")
 P0 = CTRL.default_params()
@@ -134,3 +137,31 @@ def test_bad_thresholds_raise(kw, field):
     with pytest.raises(jf.ParameterError, match=rf"StatusThresholds\.{field} = .* allowed range"):
         StatusThresholds(**kw)
     hash(StatusThresholds())  # static under jit
+
+
+def test_thresholds_from_flags_and_tables():
+    # --status KEY=VALUE flags and TOML [status] tables give the same StatusThresholds; unset fields keep defaults
+    th = thresholds_from(parse_items(["cycle_band=0.05", "saturation_share = 0.2"]))
+    assert th == StatusThresholds(cycle_band=0.05, saturation_share=0.2)
+    assert thresholds_from({"contact_time": 1}) == StatusThresholds(contact_time=1.0)
+    assert thresholds_from({}) == StatusThresholds()
+    assert list(THRESHOLD_FIELDS) == [f.name for f in dataclasses.fields(StatusThresholds)]
+
+
+@pytest.mark.parametrize("items,match", [
+    (["band=0.1"], r"--status: unknown status threshold\(s\) \['band'\]; allowed: \['cycle_window'"),
+    (["cycle_band"], r"--status 'cycle_band' must be KEY=VALUE"),
+    (["cycle_band=wide"], r"--status cycle_band = 'wide' must be a number"),
+    (["cycle_band=-0.1"], r"StatusThresholds.cycle_band = -0.1 is outside the allowed range"),
+    (["large_error=0.05", "cycle_band=0.1"], r"cycle_band = 0.1 is above StatusThresholds.large_error = 0.05 \(swapped"),
+])
+def test_bad_threshold_flags_name_the_field(items, match):
+    with pytest.raises(jf.ParameterError, match=match):
+        thresholds_from(parse_items(items), "--status")
+
+
+def test_bad_threshold_tables_name_the_field():
+    with pytest.raises(jf.ParameterError, match=r"s.toml: \[status\].cycle_rate = True must be a finite number"):
+        thresholds_from({"cycle_rate": True}, "s.toml: [status]")
+    with pytest.raises(jf.ParameterError, match=r"must be a table of status thresholds"):
+        thresholds_from(3, "s.toml: [status]")

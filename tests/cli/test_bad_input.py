@@ -186,3 +186,15 @@ def test_degenerate_physical_input_sweep(tmp_path, capsys):
     # a swept frequency reaching 0 Hz without preload: the extreme point is refused
     clear_error(capsys, sweep[:5] + ["--grid", "reference.freq=0,0.5", "--out", str(tmp_path / "s")], "freq")
     assert not (tmp_path / "s").exists()
+
+
+def test_status_thresholds(tmp_path, capsys):
+    # negative, swapped, unknown or malformed --status thresholds: one line, before anything compiles
+    clear_error(capsys, sim(tmp_path, "--status", "cycle_band=-1"), "cycle_band")
+    clear_error(capsys, sim(tmp_path, "--status", "large_error=0.05", "--status", "cycle_band=0.1"), "swapped")
+    clear_error(capsys, sim(tmp_path, "--status", "band=0.1"), "band")
+    clear_error(capsys, ["sweep", "--duration", "0.05", "--grid", "membrane.nu=1.4,1.5", "--status", "contact_time=-1",
+                         "--out", str(tmp_path / "s")], "contact_time")
+    clear_error(capsys, ["sweep", "--duration", "0.05", "--grid", "membrane.nu=1.4,1.5", "--status", "cycle_rate",
+                         "--out", str(tmp_path / "s")], "KEY=VALUE")
+    assert not (tmp_path / "out").exists() and not (tmp_path / "s").exists()

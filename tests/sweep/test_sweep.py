@@ -201,6 +201,27 @@ def test_config_from_toml(tmp_path):
     assert p.chunk_size == 7
 
 
+def test_status_thresholds_from_toml_and_flags_reach_the_runs(tmp_path, table_whole):
+    # [status] in the file, single fields replaced by --status flags (the CLI's overrides["status"])
+    (tmp_path / "s.toml").write_text('duration = 0.2\n[grid]\n"membrane.nu" = [1.3, 1.7, 2]\n'
+                                     '[status]\ncycle_band = 0.05\ncycle_rate = 1e6\n')
+    cfg = S.load_config(tmp_path / "s.toml", status={"cycle_band": 0.005, "large_error": 0.01})
+    assert cfg.status == jf.StatusThresholds(cycle_band=0.005, cycle_rate=1e6, large_error=0.01)
+    assert cfg.as_dict()["status"]["large_error"] == 0.01  # recorded in the run folder's config
+    p = S.plan(cfg)
+    assert p.options.status == cfg.status
+    # MaxAE above 1 % of the 0.2 N peak is large_error with these thresholds (and no limit cycle can be counted);
+    # with the defaults the same runs (MaxAE 3-5 mN) are not
+    t = S.run_sweep(p, progress=False).table
+    assert set(t["status"]) == {"large_error"} and np.all(t["maxae"] > 0.002)
+    base = table_whole["status"][(table_whole["plant.m"] == 0.1) & (table_whole["params.gains.beta"] == 1000)]
+    assert len(base) == 2 and "large_error" not in set(base)
+    with pytest.raises(jf.ParameterError, match=r"s.toml: \[status\]: unknown status threshold\(s\) \['band'\]"):
+        S.load_config(tmp_path / "s.toml", status={"band": 0.1})
+    with pytest.raises(jf.ParameterError, match=r"StatusThresholds.saturation_share = -1 is outside"):
+        S.load_config(tmp_path / "s.toml", status={"saturation_share": -1.0})
+
+
 @pytest.mark.parametrize(
     "kw, match",
     [
