@@ -16,6 +16,7 @@ from typing import Any
 
 import jaxforce as jf
 import jaxforce.io
+from tuning.shipped import locate
 from tuning.tissue.oracle import RESULTS as DEFAULT_DIR
 from tuning.tissue.summary import NOMINAL
 
@@ -31,7 +32,7 @@ PRODUCE_SUMMARY = ("jaxforce sweep --lhs 2048 --range membrane.lam=5e3:1e5:log -
 
 
 def params_path(tuned_dir: Path, controller: str) -> Path:
-    return Path(tuned_dir) / controller / "best_params.json"
+    return locate(Path(tuned_dir) / controller / "best_params.json")
 
 
 def load_sets(tuned_dir: Path, controllers: tuple[str, ...]) -> tuple[dict[str, Any], dict[str, str]]:
@@ -42,7 +43,7 @@ def load_sets(tuned_dir: Path, controllers: tuple[str, ...]) -> tuple[dict[str, 
         it), or a file that is not a parameter file for that controller.
     """
     params, files = {}, {}
-    d = Path(tuned_dir)
+    d = locate(tuned_dir)
     if not d.is_dir():
         raise jf.ParameterError(f"tuned-dir = {str(d)!r} is not a folder; expected one holding "
                                 f"<controller>/best_params.json for {list(controllers)}")

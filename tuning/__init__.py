@@ -5,7 +5,8 @@ Modules: :mod:`.config` (TOML, checks), :mod:`.reparam` (constraints by construc
 zero-order, trimmed, windowed gradients), :mod:`.optimize` (guarded Adam, checkpoints, batched tuner),
 :mod:`.batched` (:func:`tune_batched`: one gain set per membrane), :mod:`.baseline` (pycma CMA-ES /
 random search), :mod:`.certify` (stability, held-out evaluation), :mod:`.gradcheck`, :mod:`.report`,
-:mod:`.pipeline` (one run end to end), :mod:`.compare` (estimators vs pycma), :mod:`.bench`, :mod:`.cli`.
+:mod:`.pipeline` (one run end to end), :mod:`.compare` (estimators vs pycma), :mod:`.bench`, :mod:`.cli`,
+:mod:`.shipped` (the shipped configs and tuned sets, found from any working directory).
 See ``docs/tuning.md``.
 """
 

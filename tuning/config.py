@@ -37,6 +37,7 @@ from jaxforce.analysis.certificate import FORCES
 from jaxforce.io import read_mapping
 
 from .reparam import Reparam
+from .shipped import locate
 
 
 def _check_pos(where: str, name: str, v: Any, *, integer: bool = False, allow_zero: bool = False) -> None:
@@ -590,7 +591,7 @@ def start_params(cfg: TuneConfig):
     if cfg.start_params:
         from jaxforce.io import load_params
 
-        _, params = load_params(cfg.start_params, expect=cfg.controller)
+        _, params = load_params(locate(cfg.start_params), expect=cfg.controller)
         _check_shapes(ctrl.default_params(), params, f"start_params {str(cfg.start_params)!r}")
     else:
         params = ctrl.default_params()
@@ -643,7 +644,7 @@ def build_reparam(cfg: TuneConfig) -> Reparam:
 
 def load(path: str | Path, overrides: dict | None = None) -> TuneConfig:
     """Read a TOML config; ``overrides`` (nested dict) is merged on top (CLI flags)."""
-    p = Path(path)
+    p = locate(path)
     data = read_mapping(p, "config")
     if isinstance(data.get("baseline"), dict):  # checked as written, even where --no-baseline replaces its method
         _sub(BaselineConfig, data["baseline"], "baseline").check()

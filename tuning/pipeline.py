@@ -29,6 +29,7 @@ from .bench import FORWARD_MODE, reverse_mode
 from .config import TuneConfig, build_reparam, count_scalars, start_params, uses_forward_mode
 from .objective import Objective, build_scenarios, make_objective
 from .optimize import Tuner, fingerprint, load_checkpoint, run_record, save_checkpoint
+from .shipped import locate
 
 CHECKPOINT = "checkpoint.npz"
 
@@ -417,7 +418,7 @@ def measured_grad_cost_ratio(path: str = "tuning/results/bench.json", method: st
     """The gradient/forward cost ratio of gradient mode ``method`` (a row name of ``python -m
     tuning.bench``) that the benchmark measured, if its JSON is there (older files: their fastest mode)."""
     try:
-        with open(path) as f:
+        with open(locate(path)) as f:
             res = json.load(f)
         rows = {r["method"]: r for r in res.get("rows", [])}
         if method in rows:

@@ -21,6 +21,7 @@ import numpy as np
 
 from jaxforce import ParameterError
 
+from ..shipped import locate
 from .box import PASS_THRESHOLD
 
 CONFIGS = Path("tuning/configs")
@@ -36,7 +37,7 @@ ROBUST_FILES = {"best": "best_params.json", "cmaes": "baseline_params.json", "gr
 def robust_params_file(controller: str, which: str = "best") -> Path:
     if which not in ROBUST_FILES:
         raise ParameterError(f"tissue map: robust set = {which!r}; allowed: {sorted(ROBUST_FILES)}")
-    return RESULTS / controller / ROBUST_FILES[which]
+    return locate(RESULTS / controller / ROBUST_FILES[which])
 
 
 def map_config(controller: str, *, iterations: int, freq: float, duration: float, world: str, train_seed: int,
@@ -45,10 +46,10 @@ def map_config(controller: str, *, iterations: int, freq: float, duration: float
     scenario per point (``freq``, ``duration``, ``world``, noise seed ``train_seed``), MaxAE alone."""
     from tuning.config import load
 
-    path = CONFIGS / f"tissue_box_{controller}.toml"
+    path = locate(CONFIGS / f"tissue_box_{controller}.toml")
     if not path.exists():
         raise ParameterError(f"tissue map: controller = {controller!r} has no config {str(path)!r}; allowed: "
-                             f"{sorted(p.stem[len('tissue_box_'):] for p in CONFIGS.glob('tissue_box_*.toml'))}")
+                             f"{sorted(p.stem[len('tissue_box_'):] for p in locate(CONFIGS).glob('tissue_box_*.toml'))}")
     if start is None:
         start = str(robust_params_file(controller)) if robust_params_file(controller).exists() else ""
     elif start in ROBUST_FILES:

@@ -9,6 +9,7 @@ import math
 from pathlib import Path
 from typing import Sequence
 
+from ..shipped import locate
 from . import box as boxmod
 from .oracle import RESULTS, robust_params_file
 
@@ -37,7 +38,7 @@ def start_files(controllers: Sequence[str]) -> dict[str, str]:
 
     out = {}
     for c in controllers:
-        path = CONFIGS / f"tissue_box_{c}.toml"
+        path = locate(CONFIGS / f"tissue_box_{c}.toml")
         start = load(path).start_params if path.exists() else ""
         if start:
             out[c] = str(start)
@@ -50,7 +51,7 @@ NOMINAL = Path("tuning/results/nominal")
 
 def nominal_files(controllers: Sequence[str]) -> dict[str, str]:
     """``{controller: file}`` of the nominal-world tuned sets, where every controller has one (else empty)."""
-    files = {c: NOMINAL / c / "best_params.json" for c in controllers}
+    files = {c: locate(NOMINAL / c / "best_params.json") for c in controllers}
     return {c: str(f) for c, f in files.items()} if all(f.exists() for f in files.values()) else {}
 
 
