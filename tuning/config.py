@@ -501,6 +501,11 @@ _TOP = {"name", "seed", "dtype", "controller", "start_params", "tune", "train", 
         "optimizer", "baseline", "output"}
 
 
+def _located(path):
+    """A shipped ``start_params`` path found from any working directory (:func:`tuning.shipped.locate`)."""
+    return str(locate(path)) if isinstance(path, str) and path else path
+
+
 def from_dict(data: dict) -> TuneConfig:
     """Build and check a :class:`TuneConfig` (raises :class:`jaxforce.ParameterError`)."""
     unknown = sorted(set(data) - _TOP)
@@ -522,7 +527,7 @@ def from_dict(data: dict) -> TuneConfig:
         seed=data.get("seed", d.seed),
         dtype=data.get("dtype", d.dtype),
         controller=data.get("controller", d.controller),
-        start_params=data.get("start_params", d.start_params),
+        start_params=_located(data.get("start_params", d.start_params)),
         params=tuple(tune.get("params", d.params)),
         bounds=dict(tune.get("bounds", {})),
         transforms=dict(tune.get("transforms", {})),
@@ -591,7 +596,7 @@ def start_params(cfg: TuneConfig):
     if cfg.start_params:
         from jaxforce.io import load_params
 
-        _, params = load_params(locate(cfg.start_params), expect=cfg.controller)
+        _, params = load_params(cfg.start_params, expect=cfg.controller)
         _check_shapes(ctrl.default_params(), params, f"start_params {str(cfg.start_params)!r}")
     else:
         params = ctrl.default_params()

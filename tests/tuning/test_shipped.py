@@ -11,7 +11,7 @@ import pytest
 from experiments import tuned
 from tuning import shipped
 from tuning.config import load, start_params
-from tuning.tissue import oracle
+from tuning.tissue import oracle, summary
 
 
 @pytest.fixture
@@ -29,6 +29,7 @@ def test_shipped_inputs_load_from_another_folder(elsewhere):
     assert f.is_absolute() and f.exists() and f == shipped.REPO / "tuning/results/tissue_box/pid_dob/best_params.json"
     m = oracle.map_config("wo_smc", iterations=2, freq=0.5, duration=1.0, world="default", train_seed=1)
     assert m.start_params == str(oracle.robust_params_file("wo_smc"))
+    assert all(Path(f).exists() for f in summary.start_files(["proposed", "pid_dob"]).values())  # jaxforce box
     params_by, files = tuned.load_sets(oracle.RESULTS, ("proposed", "mfitsmc"))
     assert set(params_by) == {"proposed", "mfitsmc"} and all(Path(v).is_absolute() for v in files.values())
 
