@@ -7,8 +7,9 @@ they already ran when the user built the concrete object.
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from typing import Any
+from typing import Any, Iterable
 
 import jax
 import numpy as np
@@ -82,3 +83,24 @@ def check_int(where: str, name: str, value: Any, lo: int, hi: int | None = None)
     if value < lo or (hi is not None and value > hi):
         rng = f"[{lo}, {hi}]" if hi is not None else f">= {lo}"
         raise ParameterError(f"{where}.{name} = {value} is outside the allowed range {rng}")
+
+
+def field_overrides(items: Iterable[str], cls: type, where: str) -> dict[str, Any]:
+    """``["name=value", ...]`` (repeatable ``KEY=VALUE`` CLI flags) -> ``{name: value}`` for the fields of
+    dataclass ``cls`` whose defaults are numbers or strings, each value converted to its default's type.
+
+    Range checks are left to ``cls`` itself. Raises :class:`ParameterError` (one line naming ``where``,
+    the item and the allowed keys or type) on a malformed item, an unknown key or a value of the wrong type.
+    """
+    kinds = {f.name: type(f.default) for f in dataclasses.fields(cls) if type(f.default) in (int, float, str)}
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, val = str(item).partition("=")
+        key = key.strip()
+        if not sep or key not in kinds:
+            raise ParameterError(f"{where} {item!r}: expected KEY=VALUE with KEY one of {list(kinds)}")
+        try:
+            out[key] = kinds[key](val.strip())
+        except ValueError:
+            raise ParameterError(f"{where} {key} = {val!r} is not a {kinds[key].__name__}") from None
+    return out

@@ -73,21 +73,11 @@ def train_objective_override(items: list[str]):
 
     Raises :class:`jaxforce.ParameterError` on an unknown field or a value of the wrong kind; the
     resulting config is checked by the caller, before anything compiles."""
-    from jaxforce import ParameterError
+    from jaxforce.validation import field_overrides
 
     from .config import ObjectiveConfig
 
-    kinds = {f.name: type(f.default) for f in dataclasses.fields(ObjectiveConfig)}
-    changes = {}
-    for item in items:
-        key, sep, val = item.partition("=")
-        if not sep or key not in kinds or kinds[key] is tuple:
-            allowed = sorted(k for k, t in kinds.items() if t is not tuple)
-            raise ParameterError(f"--train-objective = {item!r}; allowed: KEY=VALUE with KEY one of {allowed}")
-        try:
-            changes[key] = kinds[key](val)
-        except ValueError:
-            raise ParameterError(f"--train-objective {key} = {val!r}; allowed: a {kinds[key].__name__}") from None
+    changes = field_overrides(items, ObjectiveConfig, "--train-objective")
     return lambda obj: dataclasses.replace(obj, **changes)
 
 

@@ -54,7 +54,7 @@ from typing import Any, Iterable, Mapping, NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
-from ..validation import ParameterError, check_range
+from ..validation import ParameterError, check_range, field_overrides
 
 OK, NONFINITE, BOUND, LIMIT_CYCLE, CONTACT_LOST, SATURATED, LARGE_ERROR = range(7)
 STATUS_NAMES = {
@@ -143,7 +143,7 @@ def thresholds_from(mapping: Mapping[str, Any], where: str = "status") -> Status
     names) on an unknown field, a value that is not a number, or one out of range (negative,
     ``cycle_band`` above ``large_error``, ...), before anything compiles."""
     if not isinstance(mapping, Mapping):
-        raise ParameterError(f"{where} = {mapping!r} must be a table of status thresholds; allowed: {THRESHOLD_FIELDS}")
+        raise ParameterError(f"{where} = {mapping!r} must be a table of status thresholds; allowed: {list(THRESHOLD_FIELDS)}")
     unknown = sorted(set(mapping) - set(THRESHOLD_FIELDS))
     if unknown:
         raise ParameterError(f"{where}: unknown status threshold(s) {unknown}; allowed: {list(THRESHOLD_FIELDS)}")
@@ -157,18 +157,7 @@ def thresholds_from(mapping: Mapping[str, Any], where: str = "status") -> Status
 
 def parse_items(items: Iterable[str], where: str = "--status") -> dict[str, float]:
     """``["cycle_band=0.05", ...]`` -> ``{"cycle_band": 0.05, ...}`` (values checked by :func:`thresholds_from`)."""
-    out: dict[str, float] = {}
-    for item in items:
-        key, sep, val = str(item).partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise ParameterError(f"{where} {item!r} must be KEY=VALUE, e.g. {where} cycle_band=0.05; "
-                                 f"allowed keys: {list(THRESHOLD_FIELDS)}")
-        try:
-            out[key] = float(val)
-        except ValueError:
-            raise ParameterError(f"{where} {key} = {val!r} must be a number") from None
-    return out
+    return field_overrides(items, StatusThresholds, where)
 
 
 class Limits(NamedTuple):

@@ -149,15 +149,16 @@ def test_thresholds_from_flags_and_tables():
 
 
 @pytest.mark.parametrize("items,match", [
-    (["band=0.1"], r"--status: unknown status threshold\(s\) \['band'\]; allowed: \['cycle_window'"),
-    (["cycle_band"], r"--status 'cycle_band' must be KEY=VALUE"),
-    (["cycle_band=wide"], r"--status cycle_band = 'wide' must be a number"),
+    (["band=0.1"], r"--status 'band=0.1': expected KEY=VALUE with KEY one of \['cycle_window', 'cycle_band'"),
+    (["cycle_band"], r"--status 'cycle_band': expected KEY=VALUE"),
+    (["cycle_band=wide"], r"--status cycle_band = 'wide' is not a float"),
+    (["cycle_band=nan"], r"s.toml: \[status\].cycle_band = nan must be a finite number"),
     (["cycle_band=-0.1"], r"StatusThresholds.cycle_band = -0.1 is outside the allowed range"),
     (["large_error=0.05", "cycle_band=0.1"], r"cycle_band = 0.1 is above StatusThresholds.large_error = 0.05 \(swapped"),
 ])
 def test_bad_threshold_flags_name_the_field(items, match):
     with pytest.raises(jf.ParameterError, match=match):
-        thresholds_from(parse_items(items), "--status")
+        thresholds_from(parse_items(items), "s.toml: [status]")
 
 
 def test_bad_threshold_tables_name_the_field():
