@@ -70,7 +70,7 @@ def load_summary(tuned_dir: Path) -> dict | None:
     Raises:
       ParameterError: the file exists but does not have that shape.
     """
-    p = Path(tuned_dir) / SUMMARY
+    p = locate(Path(tuned_dir) / SUMMARY)
     if not p.is_file():
         return None
     try:

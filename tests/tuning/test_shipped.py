@@ -30,6 +30,7 @@ def test_shipped_inputs_load_from_another_folder(elsewhere):
     m = oracle.map_config("wo_smc", iterations=2, freq=0.5, duration=1.0, world="default", train_seed=1)
     assert m.start_params == str(oracle.robust_params_file("wo_smc"))
     assert all(Path(f).exists() for f in summary.start_files(["proposed", "pid_dob"]).values())  # jaxforce box
+    assert tuned.load_summary(oracle.RESULTS)  # the box pass rates of the tuned report
     params_by, files = tuned.load_sets(oracle.RESULTS, ("proposed", "mfitsmc"))
     assert set(params_by) == {"proposed", "mfitsmc"} and all(Path(v).is_absolute() for v in files.values())
 
