@@ -81,6 +81,36 @@ def train_objective_override(items: list[str]):
     return lambda obj: dataclasses.replace(obj, **changes)
 
 
+def method_optimizer(cfg, method: str):
+    """The problem's optimizer config with gradient estimator ``method`` (its :data:`SAMPLES`; the
+    default smoothing of a sampling estimator, the problem's own for a deterministic one)."""
+    from .config import DETERMINISTIC
+
+    o = cfg.optimizer
+    return dataclasses.replace(o, estimator=method, samples=SAMPLES.get(method, o.samples),
+                               smoothing_start=o.smoothing_start if method in DETERMINISTIC else None,
+                               smoothing_end=o.smoothing_end if method in DETERMINISTIC else None)
+
+
+def check_budget(name: str, cfg, budget: int | None, methods: list[str]) -> None:
+    """Refuse, before anything compiles, a budget smaller than one step of a requested method on problem
+    ``name`` (pycma: one generation of its population over the training batch)."""
+    from jaxforce import ParameterError
+
+    from .config import build_reparam, count_scalars
+
+    B = int(budget or cfg.baseline_budget())
+    for m in methods:
+        if m == "cmaes":
+            need, what = cfg.baseline.population(count_scalars(build_reparam(cfg).init())) * cfg.batch_size(), \
+                "one pycma generation"
+        else:
+            need, what = method_optimizer(cfg, m).sims_per_step(cfg.batch_size()), f"one {m} step"
+        if B < need:
+            raise ParameterError(f"--budget = {B} simulations is smaller than {what} on problem {name!r} "
+                                 f"({need} simulations); allowed: >= {need}")
+
+
 def run_problem(name: str, path: str, seeds: list[int], budget: int | None, methods: list[str],
                 progress: bool = True, train_objective=None) -> dict:
     import jax
@@ -89,7 +119,7 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
 
     from . import config as tconfig
     from .baseline import run_baseline
-    from .config import DETERMINISTIC, count_scalars, uses_forward_mode
+    from .config import count_scalars, uses_forward_mode
     from .objective import build_scenarios, make_objective, value_and_grad
     from .optimize import BatchedTuner, Tuner
 
@@ -165,9 +195,7 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
             info = {"popsize": pop, "generations": gens, "sims_per_step": pop * cfg.batch_size(), "steps": gens,
                     "sims_used": finals}
         else:
-            ocfg = dataclasses.replace(cfg.optimizer, estimator=m, samples=SAMPLES.get(m, cfg.optimizer.samples),
-                                       smoothing_start=None if m not in DETERMINISTIC else cfg.optimizer.smoothing_start,
-                                       smoothing_end=None if m not in DETERMINISTIC else cfg.optimizer.smoothing_end)
+            ocfg = method_optimizer(cfg, m)
             per = ocfg.sims_per_step(cfg.batch_size())
             iters = B // per
             if iters < 1:
@@ -434,11 +462,13 @@ def main(argv=None) -> int:
         if a.budget is not None and a.budget < 1:
             raise ParameterError(f"--budget = {a.budget}; allowed: an integer >= 1 (simulations)")
         override = train_objective_override(a.train_objective) if a.train_objective else None
-        if override:
-            from . import config as tconfig
+        from . import config as tconfig
 
-            for p in probs:
-                override(tconfig.load(PROBLEMS[p]).objective).check()
+        for p in probs:
+            cfg = tconfig.load(PROBLEMS[p])
+            check_budget(p, cfg, a.budget, meths)
+            if override:
+                override(cfg.objective).check()
     except ParameterError as exc:
         print(f"python -m tuning.compare: error: {exc}", file=sys.stderr)
         return 2

@@ -65,3 +65,16 @@ def test_compare_cli_refuses_a_bad_surrogate_before_compiling():
                           "/nonexistent/never-written"], capture_output=True, text=True, timeout=300)
     assert run.returncode == 2
     assert run.stderr.strip().count("\n") == 0 and "objective.maxae" in run.stderr and "foo" in run.stderr
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--problems", "paper", "--budget", "5"], ["--budget = 5", "one pathwise step", "'paper'", ">= 12"]),
+    (["--problems", "paper", "--methods", "cmaes", "--budget", "20"], ["one pycma generation", ">= 54"]),
+    (["--problems", "robust", "--methods", "smoothing", "--budget", "60"], ["one smoothing step", ">= 96"]),
+])
+def test_compare_cli_refuses_a_budget_below_one_step_before_compiling(args, words, tmp_path):
+    run = subprocess.run([sys.executable, "-m", "tuning.compare", *args, "--out", str(tmp_path / "never")],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 2, run.stderr
+    assert run.stderr.strip().count("\n") == 0 and all(w in run.stderr for w in words), run.stderr
+    assert not (tmp_path / "never").exists()
