@@ -47,6 +47,12 @@ def _interleaved(fns: dict, args: tuple, repeats: int) -> dict:
 
 
 def main(argv=None) -> int:
+    from jaxforce.cli.main import guarded
+
+    return guarded("python -m tuning.bench", lambda: _main(argv))
+
+
+def _main(argv) -> int:
     ap = argparse.ArgumentParser(prog="python -m tuning.bench", description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="tuning/configs/robust_membranes.toml")
     ap.add_argument("--repeats", type=int, default=7)

@@ -420,6 +420,12 @@ def merge(paths: list[str], out: Path) -> int:
 
 
 def main(argv=None) -> int:
+    from jaxforce.cli.main import guarded
+
+    return guarded("python -m tuning.compare", lambda: _main(argv))
+
+
+def _main(argv) -> int:
     ap = argparse.ArgumentParser(prog="python -m tuning.compare", description=__doc__.splitlines()[0])
     ap.add_argument("--problems", default="paper,robust,highdim", help=f"comma-separated subset of {list(PROBLEMS)}")
     ap.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated subset of {list(METHODS)}")
@@ -449,29 +455,26 @@ def main(argv=None) -> int:
     from jaxforce import ParameterError
     from jaxforce.io import atomic_write_text, manifest, write_json
 
-    try:
-        probs = [p for p in a.problems.split(",") if p]
-        meths = [m for m in a.methods.split(",") if m]
-        bad = [p for p in probs if p not in PROBLEMS] or None
-        if bad or not probs:
-            raise ParameterError(f"--problems = {a.problems!r}; allowed: a comma-separated subset of {list(PROBLEMS)}")
-        if not meths or any(m not in METHODS for m in meths):
-            raise ParameterError(f"--methods = {a.methods!r}; allowed: a comma-separated subset of {list(METHODS)}")
-        if a.seeds < 1:
-            raise ParameterError(f"--seeds = {a.seeds}; allowed: an integer >= 1")
-        if a.budget is not None and a.budget < 1:
-            raise ParameterError(f"--budget = {a.budget}; allowed: an integer >= 1 (simulations)")
-        override = train_objective_override(a.train_objective) if a.train_objective else None
-        from . import config as tconfig
+    # every check before anything compiles
+    probs = [p for p in a.problems.split(",") if p]
+    meths = [m for m in a.methods.split(",") if m]
+    bad = [p for p in probs if p not in PROBLEMS] or None
+    if bad or not probs:
+        raise ParameterError(f"--problems = {a.problems!r}; allowed: a comma-separated subset of {list(PROBLEMS)}")
+    if not meths or any(m not in METHODS for m in meths):
+        raise ParameterError(f"--methods = {a.methods!r}; allowed: a comma-separated subset of {list(METHODS)}")
+    if a.seeds < 1:
+        raise ParameterError(f"--seeds = {a.seeds}; allowed: an integer >= 1")
+    if a.budget is not None and a.budget < 1:
+        raise ParameterError(f"--budget = {a.budget}; allowed: an integer >= 1 (simulations)")
+    override = train_objective_override(a.train_objective) if a.train_objective else None
+    from . import config as tconfig
 
-        for p in probs:
-            cfg = tconfig.load(PROBLEMS[p])
-            check_budget(p, cfg, a.budget, meths)
-            if override:
-                override(cfg.objective).check()
-    except ParameterError as exc:
-        print(f"python -m tuning.compare: error: {exc}", file=sys.stderr)
-        return 2
+    for p in probs:
+        cfg = tconfig.load(PROBLEMS[p])
+        check_budget(p, cfg, a.budget, meths)
+        if override:
+            override(cfg.objective).check()
     seeds = list(range(a.seeds))
     t0 = time.perf_counter()
     load = os.getloadavg()[0]

@@ -64,6 +64,12 @@ def table(res: dict) -> str:
 
 
 def main(argv=None) -> int:
+    from jaxforce.cli.main import guarded
+
+    return guarded("python -m tuning.probe", lambda: _main(argv))
+
+
+def _main(argv) -> int:
     ap = argparse.ArgumentParser(prog="python -m tuning.probe", description=__doc__.splitlines()[0])
     ap.add_argument("--config", required=True)
     ap.add_argument("--steps", type=float, nargs="+", default=[0.25, 0.5], help="z-steps (> 0)")

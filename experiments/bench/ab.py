@@ -116,7 +116,13 @@ def main(argv=None) -> int:
               f"or --rounds {a.rounds} < 1", file=sys.stderr)
         return 2
     here = Path.cwd()
-    rev = subprocess.run(["git", "rev-parse", a.baseline], capture_output=True, text=True, check=True).stdout.strip()
+    found = subprocess.run(["git", "rev-parse", "--verify", "--quiet", f"{a.baseline}^{{commit}}"], capture_output=True,
+                           text=True)
+    if found.returncode != 0:  # (printed here: a worker runs this file against another tree's jaxforce)
+        print(f"python -m experiments.bench.ab: error: --baseline = {a.baseline!r} is not a commit of this "
+              "repository; allowed: a git revision (e.g. HEAD~1, a commit hash)", file=sys.stderr)
+        return 2
+    rev = found.stdout.strip()
     head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
     with tempfile.TemporaryDirectory() as tmp:
         before = Path(tmp) / "before"

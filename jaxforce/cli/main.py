@@ -77,6 +77,23 @@ def _parser(wanted: str | None) -> tuple[argparse.ArgumentParser, dict]:
     return parser, modules
 
 
+def guarded(prog: str, body) -> int:
+    """``body()``'s exit code, with the CLI's contract for the failures every command shares: bad input
+    (:class:`jaxforce.ParameterError`) is one line ``<prog>: error: ...`` on stderr and code 2, Ctrl-C is
+    code 130. Every entry point (``jaxforce <command>``, ``python -m tuning.compare``, ...) runs through it."""
+    from ..validation import ParameterError
+
+    try:
+        return int(body() or 0)
+    except ParameterError as exc:
+        message = " ".join(str(exc).split())  # always one line
+        print(f"{prog}: error: {message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+
+
 def main(argv: list[str] | None = None) -> int:
     from .._xla.flags import apply
 
@@ -94,17 +111,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     args.argv = ["jaxforce", *argv]  # for the run manifests
-    from ..validation import ParameterError
-
-    try:
-        return int(modules[args.command].run(args) or 0)
-    except ParameterError as exc:
-        message = " ".join(str(exc).split())  # always one line
-        print(f"jaxforce {args.command}: error: {message}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"jaxforce {args.command}: interrupted", file=sys.stderr)
-        return 130
+    return guarded(f"jaxforce {args.command}", lambda: modules[args.command].run(args))
 
 
 if __name__ == "__main__":  # pragma: no cover

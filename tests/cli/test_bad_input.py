@@ -198,3 +198,21 @@ def test_status_thresholds(tmp_path, capsys):
     clear_error(capsys, ["sweep", "--duration", "0.05", "--grid", "membrane.nu=1.4,1.5", "--status", "cycle_rate",
                          "--out", str(tmp_path / "s")], "KEY=VALUE")
     assert not (tmp_path / "out").exists() and not (tmp_path / "s").exists()
+
+
+@pytest.mark.parametrize("module, argv, field", [
+    ("tuning.probe", ["--config", "nonexist.toml"], "nonexist.toml"),
+    ("tuning.bench", ["--config", "nonexist.toml"], "nonexist.toml"),
+    ("tuning.tissue.stable_share", ["--n", "4", "nope=default"], "'nope' is unknown"),
+    ("tuning.compare", ["--problems", "paper", "--budget", "5"], "--budget = 5"),
+])
+def test_module_entry_points_keep_the_cli_contract(module, argv, field, capsys, tmp_path):
+    # python -m <module>: bad input is one line "<prog>: error: ..." and exit 2, as for jaxforce <command>
+    import importlib
+
+    rc = importlib.import_module(module).main([*argv, "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    lines = [l for l in err.splitlines() if l.strip() and not l.startswith(("note:", "WARNING", "jaxforce: warning"))]
+    assert rc == 2 and len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith(f"python -m {module}: error: ") and field in lines[0], lines[0]
+    assert not (tmp_path / "o").exists()

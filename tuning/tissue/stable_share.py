@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxforce.controllers import controller
 from jaxforce.validation import ParameterError
 
 FORCES = (0.02, 0.1, 0.2)
@@ -43,28 +44,31 @@ def radii(controller: str, params_file: str, n: int, seed: int, forces=FORCES) -
 
 
 def main(argv=None) -> int:
+    from jaxforce.cli.main import guarded
+
+    return guarded("python -m tuning.tissue.stable_share", lambda: _main(argv))
+
+
+def _main(argv) -> int:
     ap = argparse.ArgumentParser(prog="python -m tuning.tissue.stable_share", description=__doc__.split("\n\n")[0])
     ap.add_argument("sets", nargs="+", help="controller=params.json (or controller=default)")
     ap.add_argument("--n", type=int, default=1024, help="box membranes sampled (1..65536)")
     ap.add_argument("--seed", type=int, default=77, help="sampler seed (>= 0)")
     ap.add_argument("--out", default=None, help="folder for stable_share.json (default: print only)")
     a = ap.parse_args(argv)
-    try:
-        if not 1 <= a.n <= 65536:
-            raise ParameterError(f"--n = {a.n} is outside the allowed range 1..65536")
-        if a.seed < 0:
-            raise ParameterError(f"--seed = {a.seed} is outside the allowed range >= 0")
-        pairs = []
-        for s in a.sets:
-            ctrl, sep, path = s.partition("=")
-            if not sep or not ctrl or not path:
-                raise ParameterError(f"set {s!r} is not controller=params.json (or controller=default)")
-            if path != "default" and not Path(path).is_file():
-                raise ParameterError(f"set {s!r}: params file {path!r} does not exist")
-            pairs.append((ctrl, path))
-    except ParameterError as e:
-        print(f"stable_share: error: {e}", file=sys.stderr)
-        return 2
+    if not 1 <= a.n <= 65536:
+        raise ParameterError(f"--n = {a.n} is outside the allowed range 1..65536")
+    if a.seed < 0:
+        raise ParameterError(f"--seed = {a.seed} is outside the allowed range >= 0")
+    pairs = []
+    for s in a.sets:
+        ctrl, sep, path = s.partition("=")
+        if not sep or not ctrl or not path:
+            raise ParameterError(f"set {s!r} is not controller=params.json (or controller=default)")
+        if path != "default" and not Path(path).is_file():
+            raise ParameterError(f"set {s!r}: params file {path!r} does not exist")
+        controller(ctrl)  # an unknown name: the list of controllers, before anything compiles
+        pairs.append((ctrl, path))
     import jax
 
     jax.config.update("jax_enable_x64", True)
