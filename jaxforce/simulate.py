@@ -58,8 +58,8 @@ from .controllers.base import Controller, Measurement, RefSample
 from .world.drive import drive_output
 from .reference import Reference, evaluate
 from .world.sensors import amplifier_update, measure_force, measure_position
-from .validation import ParameterError, check_int, check_range
-from .world.presets import World
+from .validation import ParameterError, _concrete, check_int, check_range
+from .world.presets import World, check_start
 from ._xla.flags import warn_if_slow_cpu_loops
 
 
@@ -506,7 +506,8 @@ def simulate(
       key: PRNG key for the force-sensor noise (default ``PRNGKey(0)``).
       duration: simulated time, s (default 5 s); or give ``n_steps``.
       n_steps: number of control steps (overrides ``duration``).
-      x0: initial position, m (0: touching the membrane; < 0: out of contact).
+      x0: initial position, m (0: touching the membrane; < 0: out of contact), inside the stage travel
+        ``world.plant.travel`` (checked when concrete).
       options: :class:`SimOptions`.
       allow_unstable: simulate gains that fail the controller's static
         stability test (Hurwitz) instead of refusing them.
@@ -533,12 +534,15 @@ def simulate(
       init.k + n_steps - 1`` of the run: the carried detectors see them all).
 
     Raises:
-      ParameterError: bad step count, horizon or noise shape, or gains that fail the stability test.
+      ParameterError: bad step count, horizon or noise shape, a start off the stage, or gains that fail
+        the stability test.
     """
     warn_if_slow_cpu_loops()
     if n_steps is None:
         n_steps = n_steps_for(5.0 if duration is None else duration, world)
     check_int("simulate", "n_steps", n_steps, 1, 10**8)
+    if init is None and _concrete(x0) is not None and np.ndim(x0) == 0:
+        check_start(world, x0)  # a start off the stage would run, and diverge (traced x0: checked by the caller)
     if init is not None and not isinstance(init, LoopState):
         raise ParameterError(f"simulate: init must be a LoopState (a SimResult.final); got {type(init).__name__}")
     k0 = None

@@ -378,3 +378,10 @@ def test_loop_state_errors():
         _sim(n=100, horizon=200, noise=jnp.zeros(100))
     with pytest.raises(jf.ParameterError, match="LoopState"):
         _sim(n=10, init=(1, 2))
+
+
+def test_a_start_off_the_stage_is_refused_before_compiling():
+    with pytest.raises(jf.ParameterError, match=r"x0 = 0.05 m is outside the stage travel \[-0.01, 0.01\] m"):
+        jf.simulate(CTRL, P0, W0, jf.sinusoid(0.5), x0=0.05, duration=0.1)
+    with pytest.raises(jf.ParameterError, match="x0"):
+        jf.simulate(CTRL, P0, W0, jf.sinusoid(0.5), x0=float("nan"), duration=0.1)
