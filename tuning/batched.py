@@ -22,6 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxforce import ParameterError
+from jaxforce.sweep import PHYSICAL_LIMITS
+from jaxforce.validation import check_range
 
 from .config import ScenarioConfig, TuneConfig, build_reparam, start_params
 from .objective import Scenarios, build_scenarios, make_objective
@@ -29,11 +31,14 @@ from .optimize import BatchedTuner, Tuner
 
 
 def scenarios_for_membrane(sc: ScenarioConfig, lam: float, gamma: float, nu: float) -> Scenarios:
-    """The scenario product of ``sc`` (frequencies x plant variations x seeds) on one membrane."""
-    for name, v, lo, hi in (("lam", lam, 0.0, None), ("gamma", gamma, 0.0, None), ("nu", nu, 1.0, 3.0)):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v <= lo or (hi and v > hi):
-            rng = f"({lo:g}, {hi:g}]" if hi else f"> {lo:g}"
-            raise ParameterError(f"tune_batched: membrane {name} = {v!r}; allowed: a finite number {rng}")
+    """The scenario product of ``sc`` (frequencies x plant variations x seeds) on one membrane, whose
+    values must lie in the sweep's physical limits (:data:`jaxforce.sweep.PHYSICAL_LIMITS`: ``nu`` in (1, 5],
+    ``lam > 0``, ``gamma >= 0``)."""
+    for name, v in (("lam", lam), ("gamma", gamma), ("nu", nu)):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.number)):
+            raise ParameterError(f"tune_batched: membrane {name} = {v!r}; allowed: a number")
+        lo, hi, lo_open = PHYSICAL_LIMITS[f"membrane.{name}"]
+        check_range("tune_batched: membrane", name, float(v), lo, hi, lo_open=lo_open)
     one = dataclasses.replace(sc, membranes=("single_layer",), n_sampled=0)
     s, _ = build_scenarios(one)
     full = lambda v: jnp.full_like(s.lam, v)

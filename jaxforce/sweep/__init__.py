@@ -27,11 +27,11 @@ from .plots import plot_heatmap, plot_lines, plot_sweep
 from .run import SweepResult, run_sweep
 from .summary import SUMMARY_METRICS, format_summary, summarize
 from .table import point_table
-from .targets import ALIASES, DERIVED, NOMINAL_B_FIELDS, Target, apply_point, canonical, resolve, sweepable
+from .targets import ALIASES, DERIVED, NOMINAL_B_FIELDS, PHYSICAL_LIMITS, Target, apply_point, canonical, resolve, sweepable
 
 __all__ = [
     "ALIASES", "Axis", "CSV_MAX_ROWS", "DERIVED", "Design", "MAX_POINTS", "METRIC_FIELDS", "NOMINAL_B_FIELDS",
-    "PLOT_FORMATS", "Range", "SUMMARY_METRICS", "SweepConfig", "SweepPlan", "SweepResult", "SweepWarning", "Target",
+    "PHYSICAL_LIMITS", "PLOT_FORMATS", "Range", "SUMMARY_METRICS", "SweepConfig", "SweepPlan", "SweepResult", "SweepWarning", "Target",
     "apply_point", "available_memory", "build_design", "bytes_per_point", "canonical", "config_from_dict",
     "format_summary", "label", "lhs", "load_config", "load_table", "params_files_from_paths", "parse_axis",
     "parse_range", "plan", "plot_heatmap", "plot_lines", "plot_sweep", "point_table", "read_csv", "resolve", "result_json",

@@ -163,8 +163,11 @@ def test_batched_tuning_equals_each_problem_alone():
         assert r["objective"] <= r["start_objective"]
         assert float(r["params"].smc.boundary) == 0.0
     assert res[0]["objective"] != res[1]["objective"]  # two different problems
-    with pytest.raises(ParameterError, match="membrane nu"):
+    # the sweep's physical limits (one definition): nu in (1, 5], gamma >= 0
+    with pytest.raises(ParameterError, match=r"membrane.nu = 0.5 is outside the allowed range \(1, 5\]"):
         tune_batched(cfg, [(2e4, 6e5, 0.5)])
+    with pytest.raises(ParameterError, match=r"membrane.gamma = -1 is outside the allowed range \[0, inf\)"):
+        tune_batched(cfg, [(2e4, -1.0, 1.5)])
     with pytest.raises(ParameterError, match="list of problems is empty"):
         tune_batched(cfg, [])
 
