@@ -54,7 +54,7 @@ from .analysis.status import (  # noqa: F401  (re-exported: the status codes liv
 from .world import plant as plant_mod
 from ._xla.hints import active as hints_active, loop_hints
 from .world.contact import contact_force, static_exponent
-from .controllers.base import Controller, Measurement, RefSample
+from .controllers.base import Controller, Measurement, RefSample, check_params_type
 from .world.drive import drive_output
 from .reference import Reference, evaluate
 from .world.sensors import amplifier_update, measure_force, measure_position
@@ -541,6 +541,7 @@ def simulate(
     if n_steps is None:
         n_steps = n_steps_for(5.0 if duration is None else duration, world)
     check_int("simulate", "n_steps", n_steps, 1, 10**8)
+    check_params_type(controller, params, "simulate")
     if init is None and _concrete(x0) is not None and np.ndim(x0) == 0:
         check_start(world, x0)  # a start off the stage would run, and diverge (traced x0: checked by the caller)
     if init is not None and not isinstance(init, LoopState):

@@ -385,3 +385,11 @@ def test_a_start_off_the_stage_is_refused_before_compiling():
         jf.simulate(CTRL, P0, W0, jf.sinusoid(0.5), x0=0.05, duration=0.1)
     with pytest.raises(jf.ParameterError, match="x0"):
         jf.simulate(CTRL, P0, W0, jf.sinusoid(0.5), x0=float("nan"), duration=0.1)
+
+
+def test_params_of_another_controller_are_refused_by_name():
+    pid = jf.controller("pid_dob").default_params()
+    with pytest.raises(jf.ParameterError, match=r"simulate: params are PIDDOBParams; controller 'proposed' takes"):
+        jf.simulate(CTRL, pid, W0, jf.sinusoid(0.5), duration=0.1)
+    with pytest.raises(jf.ParameterError, match=r"stability_report: params are PIDDOBParams"):
+        jf.stability_report(CTRL, pid, W0)

@@ -34,6 +34,7 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
+from ..controllers.base import check_params_type
 from ..controllers.compose import LearningParams
 from ..controllers.feedback import FeedbackGains, check_hurwitz, error_model, hurwitz  # noqa: F401 (check_hurwitz: re-exported)
 from ..controllers.lyapunov import solve_lyapunov
@@ -270,6 +271,7 @@ def stability_report(
     from ..validation import check_range
 
     check_range("stability_report", "theorem1_min_fraction", theorem1_min_fraction, 0.0, 1.0)
+    check_params_type(controller, params, "stability_report")
     rep = StabilityReport(controller=getattr(controller, "name", str(controller)),
                           theorem1_min_fraction=float(theorem1_min_fraction))
     if isinstance(params, LearningParams):

@@ -94,6 +94,21 @@ class Controller(Protocol):
         """``(u_k [V], new state, aux)`` from the samples of step k."""
 
 
+def check_params_type(controller: Controller, params: Any, where: str) -> None:
+    """Raise :class:`jaxforce.ParameterError` when ``params`` is not the kind of pytree ``controller`` takes
+    (the class of its ``default_params()``), e.g. PID+DOB gains given to the proposed controller, instead
+    of an ``AttributeError`` deep inside its law. Works on traced leaves (the check is on the class)."""
+    import dataclasses
+
+    from ..validation import ParameterError
+
+    want = type(controller.default_params())
+    if dataclasses.is_dataclass(want) and not isinstance(params, want):
+        raise ParameterError(f"{where}: params are {type(params).__name__}; controller "
+                             f"{getattr(controller, 'name', type(controller).__name__)!r} takes {want.__name__} "
+                             "(its default_params(); a parameter file names its controller)")
+
+
 class Piece(Protocol):
     """One term of a composed control law (:func:`jaxforce.controllers.compose.compose`).
 
