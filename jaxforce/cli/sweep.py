@@ -95,9 +95,17 @@ def _start_jax(args: argparse.Namespace, dtype: str):
     import jax
 
     if args.distributed:
-        jax.distributed.initialize(
-            coordinator_address=args.coordinator, num_processes=args.num_processes, process_id=args.process_id
-        )
+        from ..validation import ParameterError
+
+        try:
+            jax.distributed.initialize(
+                coordinator_address=args.coordinator, num_processes=args.num_processes, process_id=args.process_id
+            )
+        except (ValueError, RuntimeError) as exc:  # no cluster found to join: bad input, said in one line
+            raise ParameterError(
+                f"--distributed: jax.distributed.initialize() could not start ({' '.join(str(exc).split())}); "
+                "outside Slurm or Open MPI give --coordinator HOST:PORT --num-processes N --process-id I "
+                "(docs/sweeps.md)") from None
     jax.config.update("jax_enable_x64", dtype == "float64")
     return jax
 

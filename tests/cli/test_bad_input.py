@@ -216,3 +216,12 @@ def test_module_entry_points_keep_the_cli_contract(module, argv, field, capsys, 
     assert rc == 2 and len(lines) == 1 and "Traceback" not in err, err
     assert lines[0].startswith(f"python -m {module}: error: ") and field in lines[0], lines[0]
     assert not (tmp_path / "o").exists()
+
+
+def test_distributed_without_a_cluster(tmp_path, capsys, monkeypatch):
+    # outside Slurm / Open MPI, --distributed without --coordinator has no cluster to join: one line, exit 2
+    for var in [k for k in __import__("os").environ if k.startswith(("SLURM_", "OMPI_", "PMI_"))]:
+        monkeypatch.delenv(var)
+    clear_error(capsys, ["sweep", "--distributed", "--duration", "0.05", "--grid", "membrane.nu=1.4,1.5",
+                         "--out", str(tmp_path / "s")], "--coordinator HOST:PORT")
+    assert not (tmp_path / "s").exists()
