@@ -40,7 +40,9 @@ from .validation import ParameterError, check_range
 
 
 def read_mapping(path: str | os.PathLike, what: str = "file") -> dict:
-    """Read a JSON or TOML file (by suffix; JSON otherwise) into a dict.
+    """Read a JSON, TOML or YAML file (by suffix: ``.toml``, ``.yaml``/``.yml``; JSON otherwise) into a dict.
+
+    YAML (what ``jaxforce export --format yaml`` writes) needs PyYAML; without it the error says so.
 
     Raises:
       ParameterError: naming ``what`` and the path when the file cannot be read or parsed.
@@ -55,10 +57,19 @@ def read_mapping(path: str | os.PathLike, what: str = "file") -> dict:
             import tomllib
 
             data = tomllib.loads(text)
+        elif p.suffix in (".yaml", ".yml"):
+            try:
+                import yaml
+            except ImportError:
+                raise ParameterError(f"{what} {str(p)!r} is YAML, and reading YAML needs PyYAML (pip install pyyaml); "
+                                     "or give the JSON it was exported from") from None
+            data = yaml.safe_load(text)
         else:
             data = json.loads(text)
-    except Exception as exc:  # json.JSONDecodeError, tomllib.TOMLDecodeError
-        kind = "TOML" if p.suffix == ".toml" else "JSON"
+    except ParameterError:
+        raise
+    except Exception as exc:  # json.JSONDecodeError, tomllib.TOMLDecodeError, yaml.YAMLError
+        kind = {".toml": "TOML", ".yaml": "YAML", ".yml": "YAML"}.get(p.suffix, "JSON")
         raise ParameterError(f"{what} {str(p)!r} is not valid {kind}: {exc}") from None
     if not isinstance(data, dict):
         raise ParameterError(f"{what} {str(p)!r} must hold a table/mapping at the top level")

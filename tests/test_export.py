@@ -2,6 +2,7 @@ import json
 import shutil
 import subprocess
 
+import jax
 import numpy as np
 import pytest
 
@@ -74,3 +75,23 @@ def test_c_names_keep_case_only_when_upper_case_collides(tmp_path):
     save_params(tmp_path / "p.json", "mfitsmc", jf.controller("mfitsmc").default_params())
     text = to_c_header(read_params_file(tmp_path / "p.json"))
     assert "#define JF_k1 50.0 /* 1/s, baseline ii */" in text and "#define JF_K1 1.0 " in text
+
+
+def test_the_yaml_export_reads_back_as_a_parameter_file(tmp_path, tuned, capsys):
+    # jaxforce export --format yaml -> --params: the same gains, exactly; the file names its controller
+    pytest.importorskip("yaml")
+    path, p = tuned
+    y = tmp_path / "gains.yaml"
+    assert main(["export", "--params", str(path), "--format", "yaml", "--out", str(y)]) == 0
+    name, back = load_params(y)
+    assert name == "proposed"
+    for a, b in zip(jax.tree_util.tree_leaves(back), jax.tree_util.tree_leaves(p)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    pid = tmp_path / "pid.json"
+    save_params(pid, "pid_dob", jf.controller("pid_dob").default_params())
+    out = tmp_path / "run"
+    assert main(["simulate", "--params", str(pid), "--duration", "0.05", "--no-plot", "--json", "--out", str(out)]) == 0
+    assert json.loads(capsys.readouterr().out)["controller"] == "pid_dob"  # no --controller: the file's
+    assert main(["simulate", "--controller", "proposed", "--params", str(pid), "--duration", "0.05", "--out",
+                 str(tmp_path / "r2")]) == 2
+    assert "is for controller 'pid_dob', not 'proposed'" in capsys.readouterr().err

@@ -15,10 +15,11 @@ import sys
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--controller", default="proposed", help="controller: proposed, wo_smc, pid_dob, mfitsmc or a "
-                   "registered one (default: proposed)")
+    p.add_argument("--controller", default=None, help="controller: proposed, wo_smc, pid_dob, mfitsmc or a "
+                   "registered one (default: the one --params names, else proposed)")
     p.add_argument("--params", dest="params_file", default=None, metavar="FILE",
-                   help="parameter file (JSON/TOML), e.g. best_params.json from jaxforce tune")
+                   help="parameter file (JSON/TOML, or the YAML of jaxforce export), e.g. best_params.json from "
+                        "jaxforce tune; it names its controller")
     p.add_argument("--world", default="default", help="world preset: default, ideal, harsh (default: default)")
     p.add_argument("--membrane", default="single_layer", metavar="PRESET|FILE",
                    help="membrane preset (single_layer, two_layer) or a JSON/TOML file giving lam [N/m^nu], "
@@ -69,6 +70,10 @@ def run(args: argparse.Namespace) -> int:
     formats = parse_formats(args.format)  # checked even with --no-plot: bad input is never ignored
     check_dpi(args.dpi)
     fields = SimulateConfig.__dataclass_fields__
+    if args.controller is None:  # the controller the parameter file is for, else the default
+        from ..io import read_params_file
+
+        args.controller = read_params_file(args.params_file).controller if args.params_file else "proposed"
     cfg = SimulateConfig(**{k: v for k, v in vars(args).items() if k in fields and k != "status"},
                          status=tuple(args.status or ()))
     built = build(cfg)  # every check, before anything compiles
