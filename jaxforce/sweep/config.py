@@ -210,14 +210,12 @@ def config_from_dict(data: dict, where: str = "config", **overrides: Any) -> Swe
         if sample:
             raise ParameterError(f"{where}: unknown key(s) in [sample]: {sorted(sample)}; allowed: method, n, ranges")
     overrides = dict(overrides)
-    status = data.pop("status", None)
-    if status is not None or overrides.get("status"):
-        if status is not None and not isinstance(status, dict):
-            raise ParameterError(f"{where}: [status] = {status!r} must be a table of status thresholds, "
-                                 "e.g. cycle_band = 0.1 (docs/statuses.md)")
-        kw["status"] = thresholds_from({**(status or {}), **(overrides.pop("status", None) or {})},
-                                       f"{where}: [status]")
-    overrides.pop("status", None)
+    table, flags = data.pop("status", None), overrides.pop("status", None)  # flags replace single fields
+    if table is not None and not isinstance(table, dict):
+        raise ParameterError(f"{where}: [status] = {table!r} must be a table of status thresholds, "
+                             "e.g. cycle_band = 0.1 (docs/statuses.md)")
+    if table is not None or flags:
+        kw["status"] = thresholds_from({**(table or {}), **(flags or {})}, f"{where}: [status]")
     params = data.pop("params", None)
     if params is not None and not isinstance(params, dict):
         raise ParameterError(f"{where}: [params] = {params!r} must be a table of controller = \"parameter file\"")

@@ -14,7 +14,6 @@ Writes ``DIR/stable_share.json`` (with the manifest of the run) and prints one l
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
