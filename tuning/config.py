@@ -208,9 +208,13 @@ class OptimizerConfig:
         (same scenarios and noise) and accept the step only if the loss does
         not rise by more than ``guard_tol`` (relative); a rejected step keeps
         ``z`` and multiplies the step scale by ``guard_shrink``, an accepted one
-        by ``guard_grow`` (capped at 1). Costs one forward batch per step
+        by ``guard_grow`` (capped at ``guard_scale``). Costs one forward batch per step
         (counted in the simulation budget). Needed where a stability cliff is
         invisible to the local gradient (robust config).
+      guard_scale: the trust region's largest step scale, and its start: the
+        step is ``guard_scale`` x Adam's update until the guard rejects one
+        (1: Adam's own step). A few-step run of a sampling estimator on a rough
+        objective needs it (docs/tuning.md, "Trust region"). Needs ``guard``.
       radius_max: stability margin of the certificate: a point is certified when
         ``jaxforce.stability_report(...).ok`` and every sampled-loop spectral
         radius is <= ``radius_max`` (1: no margin). Used by the guard and to
@@ -269,6 +273,7 @@ class OptimizerConfig:
     guard_tol: float = 0.0
     guard_shrink: float = 0.5
     guard_grow: float = 1.5
+    guard_scale: float = 1.0
     radius_max: float = 1.0
     batch_size: int = 0
     resample_noise: bool = True
@@ -298,6 +303,12 @@ class OptimizerConfig:
         _check_pos(w, "guard_tol", self.guard_tol, allow_zero=True)
         _check_pos(w, "guard_shrink", self.guard_shrink)
         _check_pos(w, "guard_grow", self.guard_grow)
+        if not (isinstance(self.guard_scale, (int, float)) and not isinstance(self.guard_scale, bool)
+                and 1.0 <= self.guard_scale <= 1e3):
+            raise ParameterError(f"optimizer.guard_scale = {self.guard_scale!r}; allowed: a number in [1, 1000]")
+        if self.guard_scale != 1.0 and not self.guard:
+            raise ParameterError(f"optimizer.guard_scale = {self.guard_scale!r} needs optimizer.guard = true "
+                                 "(the guard shrinks the step); allowed without the guard: 1")
         if not (isinstance(self.radius_max, (int, float)) and 0 < self.radius_max <= 1):
             raise ParameterError(f"optimizer.radius_max = {self.radius_max!r} must be in (0, 1]")
         _check_pos(w, "batch_size", self.batch_size, integer=True, allow_zero=True)

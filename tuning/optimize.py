@@ -162,7 +162,7 @@ class Tuner:
     def init(self, z0: dict, seed: int | None = None) -> TuneState:
         z0 = {k: jnp.asarray(v) for k, v in z0.items()}
         key = jax.random.PRNGKey(self.seed if seed is None else seed)
-        return TuneState(z0, self.opt.init(z0), key, 0, z0, math.inf, 0, 0, [])
+        return TuneState(z0, self.opt.init(z0), key, 0, z0, math.inf, 0, 0, [], float(self.cfg.guard_scale))
 
     def batch(self, key, train: Scenarios | None = None) -> Scenarios:
         sc = self.train if train is None else train
@@ -215,7 +215,7 @@ class Tuner:
                 accept, z = False, st.z
         scale = st.step_scale
         if self.cfg.guard and ok:
-            scale = min(1.0, scale * self.cfg.guard_grow) if accept else scale * self.cfg.guard_shrink
+            scale = min(self.cfg.guard_scale, scale * self.cfg.guard_grow) if accept else scale * self.cfg.guard_shrink
         n_sims = self.cfg.sims_per_step(meta["n"])
         s = summarize(per)
         total = float(total)
@@ -359,7 +359,11 @@ def run_record(config: dict) -> dict:
     """The entries of a tune config (:meth:`tuning.config.TuneConfig.as_dict`) that change the trajectory
     of the run: the config of its run folder (:func:`jaxforce.rundir.prepare`) and of its checkpoint."""
     # the baseline does not change the gradient tuner's trajectory (a run with --no-baseline resumes either way)
-    return {k: v for k, v in config.items() if k not in ("out_dir", "checkpoint_every", "name", "baseline")}
+    rec = {k: v for k, v in config.items() if k not in ("out_dir", "checkpoint_every", "name", "baseline")}
+    opt = rec.get("optimizer")
+    if isinstance(opt, dict) and opt.get("guard_scale") == 1.0:  # the default: left out, so folders from
+        rec["optimizer"] = {k: v for k, v in opt.items() if k != "guard_scale"}  # before it resume
+    return rec
 
 
 def fingerprint(config: dict) -> str:

@@ -109,11 +109,12 @@ def _tuner(name, obj, sc, **kw):
     return Tuner(obj, sc, cfg, seed=3)
 
 
+@pytest.mark.parametrize("guard_scale", [1.0, 4.0])
 @pytest.mark.parametrize("name", ESTIMATORS)
-def test_resume_is_exact_for_every_estimator(name, tmp_path):
+def test_resume_is_exact_for_every_estimator(name, guard_scale, tmp_path):
     obj, sc = Fake(), scenarios(4, 3)
     z0 = {"a": jnp.asarray(0.0), "b": jnp.asarray([0.0, 0.0])}
-    tu = _tuner(name, obj, sc, batch_size=3)
+    tu = _tuner(name, obj, sc, batch_size=3, guard_scale=guard_scale)
     full = _assert_resume_exact(tu, z0, tmp_path / "checkpoint.npz")
     assert full.sims == 5 * tu.cfg.sims_per_step(3)
 
@@ -290,3 +291,38 @@ def test_windowed_config_errors():
     c.check()
     assert (c.sigma_start, c.sigma_end, c.smooth, c.n_samples) == (0.0, 0.0, False, 1)
     assert c.sims_per_step(10) == 10 * (2 + 1)  # the guard re-runs the full objective once
+
+
+def test_trust_region_starts_at_guard_scale_and_shrinks_and_grows_within_it():
+    obj, sc = Fake(amp=0.0), scenarios(4, 3, spread=0.0)  # minimum at x = 1
+    z0 = {"a": jnp.asarray(-3.0), "b": jnp.asarray([-3.0, -3.0])}
+    one = Tuner(obj, sc, _cfg("pathwise", iterations=1, schedule="constant", guard=True), seed=0)
+    four = Tuner(obj, sc, _cfg("pathwise", iterations=1, schedule="constant", guard=True, guard_scale=4.0), seed=0)
+    s1, s4 = one.run(one.init(z0), progress=False), four.run(four.init(z0), progress=False)
+    assert s1.history[0]["accepted"] and s4.history[0]["accepted"]
+    assert s4.history[0]["step_scale"] == 4.0 and s1.history[0]["step_scale"] == 1.0
+    # the first step is guard_scale x Adam's update (the same gradient and Adam state)
+    for k in z0:
+        np.testing.assert_allclose(np.asarray(s4.z[k] - z0[k]), 4.0 * np.asarray(s1.z[k] - z0[k]), rtol=1e-12)
+    # a step far too long for the bowl: rejected, the scale halves; accepted ones grow it back, capped at 8
+    G = 8.0
+    tu = Tuner(obj, sc, _cfg("pathwise", iterations=12, lr=2.0, schedule="constant", guard=True, guard_scale=G),
+               seed=0)
+    st = tu.run(tu.init(z0), progress=False)
+    h = st.history
+    assert h[0]["step_scale"] == G and not h[0]["accepted"]
+    for a, b in zip(h, h[1:]):
+        want = min(G, a["step_scale"] * 1.5) if a["accepted"] else a["step_scale"] * 0.5
+        assert b["step_scale"] == pytest.approx(want)
+    assert max(r["step_scale"] for r in h) <= G and any(r["accepted"] for r in h)
+    assert st.best_loss < h[0]["loss"]
+
+
+def test_guard_scale_of_one_keeps_the_run_fingerprint():
+    from tuning.optimize import fingerprint
+
+    cfg = {"optimizer": dataclasses.asdict(OptimizerConfig()), "seed": 0}
+    old = {"optimizer": {k: v for k, v in cfg["optimizer"].items() if k != "guard_scale"}, "seed": 0}
+    assert fingerprint(cfg) == fingerprint(old)  # run folders made before the field still resume
+    cfg["optimizer"]["guard_scale"] = 4.0
+    assert fingerprint(cfg) != fingerprint(old)
