@@ -3,13 +3,16 @@
     python -m tuning.compare                                        # all problems, 5 seeds, the configs' budgets
     python -m tuning.compare --problems paper,robust --seeds 5 --budget 1080 --out tuning/results/compare
     python -m tuning.compare --problems paper --seeds 2 --budget 108 --methods pathwise,cmaes --out /tmp/c  # smoke
+    python -m tuning.compare --problems robust --optimizer guard_scale=1 --out /tmp/c  # another [optimizer]
     python -m tuning.compare --merge A/compare.json B/compare.json --out tuning/results/compare  # parallel parts
     python -m tuning.compare --methods pathwise,cmaes --train-objective maxae=pnorm --train-objective p=16 \
         --out tuning/results/compare_pnorm                          # gradients on a surrogate, scored on the true J
 
 Problems (``tuning/configs/compare/*.toml``: the shipped configs' tuned parameters and scenario kinds at a
 reduced scale, with their own noise and membrane seeds; held-out sets disjoint from training):
-``paper`` (6-D), ``robust`` (6-D, log objective over sampled membranes), ``highdim`` (117 scalars).
+``paper`` (6-D), ``robust`` (6-D, log objective over sampled membranes), ``highdim`` (117 scalars); and,
+only when asked for, ``robust_other`` (``robust`` on other membranes and noise: a check that the settings
+chosen on ``robust`` carry over).
 Methods: every gradient estimator of :mod:`tuning.estimators` and pycma's CMA-ES (``cmaes``), each
 with ``budget`` simulations (scenario runs) per run: a gradient method runs
 ``budget // sims_per_step`` steps (the guard's forward batch counted), pycma whole generations of its
@@ -33,7 +36,10 @@ import time
 from pathlib import Path
 
 PROBLEMS = {"paper": "tuning/configs/compare/paper.toml", "robust": "tuning/configs/compare/robust.toml",
-            "highdim": "tuning/configs/compare/highdim.toml"}
+            "highdim": "tuning/configs/compare/highdim.toml",
+            # not run by default: the robust problem on other tissue and noise (a check of its settings)
+            "robust_other": "tuning/configs/compare/robust_other.toml"}
+DEFAULT_PROBLEMS = ("paper", "robust", "highdim")
 GRADIENT_METHODS = ("pathwise", "smoothing", "alpha_order", "zero_order", "trimmed", "windowed")
 METHODS = GRADIENT_METHODS + ("cmaes",)
 # Samples per scenario and step of each sampling estimator (zero_order / alpha_order: antithetic pairs).
@@ -81,6 +87,34 @@ def train_objective_override(items: list[str]):
     return lambda obj: dataclasses.replace(obj, **changes)
 
 
+def optimizer_override(items: list[str]):
+    """``KEY=VALUE`` strings -> a function replacing those fields of an :class:`OptimizerConfig` (the
+    gradient methods' settings; ``estimator`` and ``iterations`` are set by ``--methods`` and ``--budget``).
+
+    Raises :class:`jaxforce.ParameterError` on an unknown or reserved field or a value of the wrong kind;
+    the resulting config is checked by the caller, before anything compiles."""
+    from jaxforce import ParameterError
+    from jaxforce.validation import field_overrides
+
+    from .config import OptimizerConfig
+
+    changes = field_overrides(items, OptimizerConfig, "--optimizer")
+    for k in ("estimator", "iterations"):
+        if k in changes:
+            flag = "--methods" if k == "estimator" else "--budget"
+            raise ParameterError(f"--optimizer {k}={changes[k]!r}: {k} is set by {flag}; allowed: any other "
+                                 "field of [optimizer]")
+    return lambda opt: dataclasses.replace(opt, **changes)
+
+
+def load_problem(path: str, optimizer=None):
+    """The problem's tune config, with the ``--optimizer`` changes (:func:`optimizer_override`) applied."""
+    from . import config as tconfig
+
+    cfg = tconfig.load(path)
+    return dataclasses.replace(cfg, optimizer=optimizer(cfg.optimizer)) if optimizer else cfg
+
+
 def method_optimizer(cfg, method: str):
     """The problem's optimizer config with gradient estimator ``method`` (its :data:`SAMPLES`; the
     default smoothing of a sampling estimator, the problem's own for a deterministic one)."""
@@ -112,7 +146,7 @@ def check_budget(name: str, cfg, budget: int | None, methods: list[str]) -> None
 
 
 def run_problem(name: str, path: str, seeds: list[int], budget: int | None, methods: list[str],
-                progress: bool = True, train_objective=None) -> dict:
+                progress: bool = True, train_objective=None, optimizer=None) -> dict:
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -123,7 +157,7 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
     from .objective import build_scenarios, make_objective, value_and_grad
     from .optimize import BatchedTuner, Tuner
 
-    cfg = tconfig.load(path)
+    cfg = load_problem(path, optimizer)
     B = int(budget or cfg.baseline_budget())
     ctrl, _ = tconfig.start_params(cfg)
     rp = tconfig.build_reparam(cfg)
@@ -427,7 +461,7 @@ def main(argv=None) -> int:
 
 def _main(argv) -> int:
     ap = argparse.ArgumentParser(prog="python -m tuning.compare", description=__doc__.splitlines()[0])
-    ap.add_argument("--problems", default="paper,robust,highdim", help=f"comma-separated subset of {list(PROBLEMS)}")
+    ap.add_argument("--problems", default=",".join(DEFAULT_PROBLEMS), help=f"comma-separated subset of {list(PROBLEMS)}")
     ap.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated subset of {list(METHODS)}")
     ap.add_argument("--seeds", type=int, default=5, help="number of run seeds (0 .. N-1), >= 1")
     ap.add_argument("--budget", type=int, default=None,
@@ -438,6 +472,9 @@ def _main(argv) -> int:
                     help="train the gradient methods on a surrogate: replace this field of each problem's "
                          "[objective] (repeatable, e.g. maxae=pnorm p=16); every reported value, pycma's "
                          "runs included, stays the problem's own objective")
+    ap.add_argument("--optimizer", action="append", default=[], metavar="KEY=VALUE",
+                    help="replace this field of each problem's [optimizer] for the gradient methods (repeatable, "
+                         "e.g. guard_scale=1); pycma's settings are its [baseline]")
     ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
                     help="only merge the problems of these compare.json files (runs of disjoint --problems, e.g. "
                          "in parallel processes) into OUT's compare.json/md/png")
@@ -468,10 +505,10 @@ def _main(argv) -> int:
     if a.budget is not None and a.budget < 1:
         raise ParameterError(f"--budget = {a.budget}; allowed: an integer >= 1 (simulations)")
     override = train_objective_override(a.train_objective) if a.train_objective else None
-    from . import config as tconfig
-
+    opt_override = optimizer_override(a.optimizer) if a.optimizer else None
     for p in probs:
-        cfg = tconfig.load(PROBLEMS[p])
+        cfg = load_problem(PROBLEMS[p], opt_override)
+        cfg.optimizer.check()
         check_budget(p, cfg, a.budget, meths)
         if override:
             override(cfg.objective).check()
@@ -484,13 +521,14 @@ def _main(argv) -> int:
     out.mkdir(parents=True, exist_ok=True)
     for i, p in enumerate(probs):
         res["problems"][p] = run_problem(p, PROBLEMS[p], seeds, a.budget, meths, progress=not a.quiet,
-                                         train_objective=override)
+                                         train_objective=override, optimizer=opt_override)
         # Written after every problem: an interrupted study keeps the problems it finished.
         res["meta"] = {"command": cmd.strip(), "seeds": seeds, "wall_s": time.perf_counter() - t0,
                        "load_start": load, "load_end": os.getloadavg()[0], "cpu_count": os.cpu_count(),
                        "cpu_s": time.process_time(), "not_run": probs[i + 1:]}
         res["manifest"] = manifest({"problems": {q: PROBLEMS[q] for q in probs}, "methods": meths, "seeds": seeds,
-                                    "budget": a.budget, "samples": SAMPLES}, seeds[0])
+                                    "budget": a.budget, "samples": SAMPLES, "optimizer": a.optimizer,
+                                    "train_objective": a.train_objective}, seeds[0])
         write_json(out / "compare.json", res)
         atomic_write_text(out / "compare.md", markdown(res))
         plot(res, out / "compare.png")

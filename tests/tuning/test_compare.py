@@ -1,5 +1,6 @@
 """tuning.compare: the cost ratio's timing, and the whole study at a toy scale (slow)."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -78,3 +79,27 @@ def test_compare_cli_refuses_a_budget_below_one_step_before_compiling(args, word
     assert run.returncode == 2, run.stderr
     assert run.stderr.strip().count("\n") == 0 and all(w in run.stderr for w in words), run.stderr
     assert not (tmp_path / "never").exists()
+
+
+@pytest.mark.parametrize("items, words", [
+    (["bogus=1"], ["--optimizer", "bogus"]),
+    (["estimator=zero_order"], ["estimator is set by --methods"]),
+    (["iterations=3"], ["iterations is set by --budget"]),
+    (["guard_scale=0.5"], ["optimizer.guard_scale = 0.5", "allowed: a number in [1, 1000]"]),
+])
+def test_compare_cli_refuses_a_bad_optimizer_override_before_compiling(items, words, tmp_path):
+    args = [a for it in items for a in ("--optimizer", it)]
+    run = subprocess.run([sys.executable, "-m", "tuning.compare", "--problems", "robust", *args, "--out",
+                          str(tmp_path / "never")], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 2, run.stderr
+    assert run.stderr.strip().count("\n") == 0 and all(w in run.stderr for w in words), run.stderr
+    assert not (tmp_path / "never").exists()
+
+
+def test_optimizer_override_replaces_only_the_named_fields():
+    from tuning.compare import PROBLEMS, load_problem, optimizer_override
+
+    cfg = load_problem(PROBLEMS["robust"], optimizer_override(["guard_scale=1", "lr=0.2"]))
+    base = load_problem(PROBLEMS["robust"])
+    assert base.optimizer.guard_scale == 8 and cfg.optimizer.guard_scale == 1.0 and cfg.optimizer.lr == 0.2
+    assert dataclasses.replace(cfg.optimizer, guard_scale=8, lr=base.optimizer.lr) == base.optimizer
