@@ -74,37 +74,35 @@ def _time_pair(fwd, grad, args, rounds=21):
     return _q(tf), _q(tg), _q([g / f for f, g in zip(tf, tg)])
 
 
-def train_objective_override(items: list[str]):
-    """``KEY=VALUE`` strings -> a function replacing those fields of an :class:`ObjectiveConfig`.
+def _override(items: list[str], cls, flag: str, reserved: dict | None = None):
+    """``KEY=VALUE`` strings of ``flag`` -> a function replacing those fields of a ``cls`` dataclass.
 
-    Raises :class:`jaxforce.ParameterError` on an unknown field or a value of the wrong kind; the
-    resulting config is checked by the caller, before anything compiles."""
-    from jaxforce.validation import field_overrides
-
-    from .config import ObjectiveConfig
-
-    changes = field_overrides(items, ObjectiveConfig, "--train-objective")
-    return lambda obj: dataclasses.replace(obj, **changes)
-
-
-def optimizer_override(items: list[str]):
-    """``KEY=VALUE`` strings -> a function replacing those fields of an :class:`OptimizerConfig` (the
-    gradient methods' settings; ``estimator`` and ``iterations`` are set by ``--methods`` and ``--budget``).
-
-    Raises :class:`jaxforce.ParameterError` on an unknown or reserved field or a value of the wrong kind;
-    the resulting config is checked by the caller, before anything compiles."""
+    ``reserved``: field -> the option that sets it instead. Raises :class:`jaxforce.ParameterError` on an
+    unknown or reserved field or a value of the wrong kind; the resulting config is checked by the caller,
+    before anything compiles."""
     from jaxforce import ParameterError
     from jaxforce.validation import field_overrides
 
+    changes = field_overrides(items, cls, flag)
+    for k, other in (reserved or {}).items():
+        if k in changes:
+            raise ParameterError(f"{flag} {k}={changes[k]!r}: {k} is set by {other}; allowed: any other field")
+    return lambda c: dataclasses.replace(c, **changes)
+
+
+def train_objective_override(items: list[str]):
+    """``--train-objective`` changes: a function replacing fields of an :class:`ObjectiveConfig`."""
+    from .config import ObjectiveConfig
+
+    return _override(items, ObjectiveConfig, "--train-objective")
+
+
+def optimizer_override(items: list[str]):
+    """``--optimizer`` changes: a function replacing fields of an :class:`OptimizerConfig` (the gradient
+    methods' settings; ``estimator`` and ``iterations`` are set by ``--methods`` and ``--budget``)."""
     from .config import OptimizerConfig
 
-    changes = field_overrides(items, OptimizerConfig, "--optimizer")
-    for k in ("estimator", "iterations"):
-        if k in changes:
-            flag = "--methods" if k == "estimator" else "--budget"
-            raise ParameterError(f"--optimizer {k}={changes[k]!r}: {k} is set by {flag}; allowed: any other "
-                                 "field of [optimizer]")
-    return lambda opt: dataclasses.replace(opt, **changes)
+    return _override(items, OptimizerConfig, "--optimizer", {"estimator": "--methods", "iterations": "--budget"})
 
 
 def load_problem(path: str, optimizer=None):
