@@ -314,9 +314,10 @@ def _compare(st, b: dict, start_loss: float, tune_s: float, ratio: float | None,
     reach = None if no_point else next((n for n, v in gs if v <= b_final), None)
     factor = (b["sims"] / reach) if reach else (math.inf if reach == 0 else None)
     if no_point:
+        moved = (f"; its last iterate, uncertified, reached {gs[-1][1]:.4g}" if len(gs) > 1 and gs[-1][1] != start_loss
+                 else "")
         verdict = ("No gradient iterate passed the stability certificate: the gradient tuner returns the START point "
-                   f"(objective {start_loss:.4g}); it did not improve on it. The baseline ends at {b_final:.4g}. "
-                   "Target NOT met.")
+                   f"(objective {start_loss:.4g}){moved}. The baseline ends at {b_final:.4g}. Target NOT met.")
     elif g_final < b_final and reach == 0:
         verdict = (f"At equal simulations the gradient tuner ends lower ({g_final:.4g} vs {b_final:.4g}); its start "
                    f"was already at or below the baseline's final objective, so the baseline's {b['sims']} "

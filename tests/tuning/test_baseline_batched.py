@@ -231,6 +231,7 @@ def test_headline_when_no_iterate_is_certified():
          "generations": 1}
     v = _compare(st, b, 6.0, 0.0, None, picked="start (no certified candidate)", returned_loss=6.0)
     assert "START" in v["verdict"] and "target met" not in v["verdict"] and v["grad_final"] == 6.0
+    assert "its last iterate, uncertified, reached 2" in v["verdict"]  # the monitoring curve's last value
     v = _compare(st, b, 6.0, 0.0, None, picked="final", returned_loss=2.0)
     assert v["grad_final"] == 2.0 and "does NOT beat" not in v["verdict"]
     # An uncertified baseline point: the verdict says whether the gradient tuner's point is certified.
