@@ -36,6 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--estimator", default=None,
                    help="gradient estimator: pathwise, smoothing, alpha_order, zero_order, trimmed or windowed; "
                         "overrides optimizer.estimator")
+    p.add_argument("--guard-scale", type=float, default=None, metavar="G",
+                   help="start and largest step of the guard's trust region, in units of Adam's step (>= 1; "
+                        "needs optimizer.guard); overrides optimizer.guard_scale")
     p.add_argument("--per-scenario", default=None, metavar="AXIS", choices=("membrane",),
                    help="tune one gain set per training membrane, all at once (vmapped); writes "
                         "per_scenario.json/.md and params_<i>.json")
@@ -58,7 +61,8 @@ def _overrides(args) -> dict:
     if args.seed is not None:
         o["seed"] = args.seed
     opt = {k: v for k, v in (("iterations", args.iterations), ("lr", args.lr), ("batch_size", args.batch_size),
-                             ("estimator", getattr(args, "estimator", None))) if v is not None}
+                             ("estimator", getattr(args, "estimator", None)),
+                             ("guard_scale", getattr(args, "guard_scale", None))) if v is not None}
     if opt:
         o["optimizer"] = opt
     if getattr(args, "no_baseline", False):  # no baseline: its budget is not checked either

@@ -130,6 +130,18 @@ def test_resume_without_a_checkpoint_is_exit_2(tmp_path, capsys):
     assert not (tmp_path / "none").exists()  # nothing left behind that looks like a result
 
 
+@pytest.mark.parametrize("value, words", [("0.5", ["optimizer.guard_scale = 0.5", "allowed: a number in [1, 1000]"]),
+                                          ("4", ["optimizer.guard_scale = 4", "needs optimizer.guard = true"])])
+def test_guard_scale_flag_is_checked_before_compiling(value, words, tmp_path, capsys):
+    from jaxforce.cli.main import main
+
+    out = tmp_path / "never"
+    assert main(["tune", "--config", "tuning/configs/tiny.toml", "--out", str(out), "--guard-scale", value]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and all(w in err[0] for w in words), err
+    assert not out.exists()
+
+
 def test_cli_help_texts():
     import argparse
 
