@@ -70,9 +70,12 @@ def markdown(rep: dict) -> str:
     cmp_ = rep.get("comparison")
     if cmp_:
         L += ["", "## Gradient tuner vs derivative-free baseline", ""]
-        L.append(f"Budget: {cmp_['budget_sims']} simulations each (one scenario run = one simulation; "
-                 f"a gradient step is counted as one simulation per scenario although it costs "
-                 f"about {cmp_.get('grad_cost_ratio', float('nan')):.2f}x a forward run: see `bench.json`).")
+        if rep.get("estimator") == "zero_order":  # differentiates nothing: every simulation is a forward run
+            cost = "the zero_order estimator's runs are forward runs, so each simulation costs one forward run"
+        else:
+            cost = (f"a differentiated run is counted as one simulation although it costs about "
+                    f"{cmp_.get('grad_cost_ratio', float('nan')):.2f}x a forward run: see `bench.json`")
+        L.append(f"Budget: {cmp_['budget_sims']} simulations each (one scenario run = one simulation; {cost}).")
         L.append("")
         L.append("| method | final exact objective (train) | sims | wall (s) |")
         L.append("|---|---|---|---|")

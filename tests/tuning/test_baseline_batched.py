@@ -275,3 +275,14 @@ def test_history_figure_notes_clipping_and_a_pinned_bound(tmp_path):
     assert "objective" in fig.axes[0].get_ylabel() and "mN" in fig.axes[0].get_ylabel()
     fig.savefig(tmp_path / "loss.png")
     plt.close(fig)
+
+
+def test_report_budget_line_says_what_a_simulation_costs():
+    from tuning.report import markdown
+
+    rep = json.loads(open("tuning/results/robust_membranes/report.json").read())
+    rep["comparison"]["grad_cost_ratio"] = 4.25
+    budget = lambda r: next(l for l in markdown(r).splitlines() if l.startswith("Budget:"))
+    assert "forward runs, so each simulation costs one forward run" in budget({**rep, "estimator": "zero_order"})
+    line = budget({**rep, "estimator": "pathwise"})
+    assert "about 4.25x a forward run" in line and "zero_order" not in line
