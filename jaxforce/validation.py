@@ -85,14 +85,23 @@ def check_int(where: str, name: str, value: Any, lo: int, hi: int | None = None)
         raise ParameterError(f"{where}.{name} = {value} is outside the allowed range {rng}")
 
 
+def _parse_bool(text: str) -> bool:
+    """``true`` / ``false`` (any case) -> bool; anything else is a ``ValueError``."""
+    word = text.strip().lower()
+    if word not in ("true", "false"):
+        raise ValueError(text)
+    return word == "true"
+
+
 def field_overrides(items: Iterable[str], cls: type, where: str) -> dict[str, Any]:
     """``["name=value", ...]`` (repeatable ``KEY=VALUE`` CLI flags) -> ``{name: value}`` for the fields of
-    dataclass ``cls`` whose defaults are numbers or strings, each value converted to its default's type.
+    dataclass ``cls`` whose defaults are numbers, strings or booleans (``true``/``false``), each value
+    converted to its default's type.
 
     Range checks are left to ``cls`` itself. Raises :class:`ParameterError` (one line naming ``where``,
     the item and the allowed keys or type) on a malformed item, an unknown key or a value of the wrong type.
     """
-    kinds = {f.name: type(f.default) for f in dataclasses.fields(cls) if type(f.default) in (int, float, str)}
+    kinds = {f.name: type(f.default) for f in dataclasses.fields(cls) if type(f.default) in (int, float, str, bool)}
     out: dict[str, Any] = {}
     for item in items:
         key, sep, val = str(item).partition("=")
@@ -100,7 +109,8 @@ def field_overrides(items: Iterable[str], cls: type, where: str) -> dict[str, An
         if not sep or key not in kinds:
             raise ParameterError(f"{where} {item!r}: expected KEY=VALUE with KEY one of {list(kinds)}")
         try:
-            out[key] = kinds[key](val.strip())
+            out[key] = _parse_bool(val) if kinds[key] is bool else kinds[key](val.strip())
         except ValueError:
-            raise ParameterError(f"{where} {key} = {val!r} is not a {kinds[key].__name__}") from None
+            what = "bool (true or false)" if kinds[key] is bool else kinds[key].__name__
+            raise ParameterError(f"{where} {key} = {val!r} is not a {what}") from None
     return out

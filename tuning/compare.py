@@ -472,7 +472,8 @@ def _main(argv) -> int:
                          "runs included, stays the problem's own objective")
     ap.add_argument("--optimizer", action="append", default=[], metavar="KEY=VALUE",
                     help="replace this field of each problem's [optimizer] for the gradient methods (repeatable, "
-                         "e.g. guard_scale=1); pycma's settings are its [baseline]")
+                         "e.g. guard_scale=1; booleans as true/false); pycma's settings are its [baseline], "
+                         "but batch_size and resample_noise set the training draws, which pycma shares")
     ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
                     help="only merge the problems of these compare.json files (runs of disjoint --problems, e.g. "
                          "in parallel processes) into OUT's compare.json/md/png")

@@ -86,6 +86,7 @@ def test_compare_cli_refuses_a_budget_below_one_step_before_compiling(args, word
     (["estimator=zero_order"], ["estimator is set by --methods"]),
     (["iterations=3"], ["iterations is set by --budget"]),
     (["guard_scale=0.5"], ["optimizer.guard_scale = 0.5", "allowed: a number in [1, 1000]"]),
+    (["resample_noise=maybe"], ["--optimizer resample_noise = 'maybe' is not a bool (true or false)"]),
 ])
 def test_compare_cli_refuses_a_bad_optimizer_override_before_compiling(items, words, tmp_path):
     args = [a for it in items for a in ("--optimizer", it)]
@@ -103,3 +104,7 @@ def test_optimizer_override_replaces_only_the_named_fields():
     base = load_problem(PROBLEMS["robust"])
     assert base.optimizer.guard_scale == 8 and cfg.optimizer.guard_scale == 1.0 and cfg.optimizer.lr == 0.2
     assert dataclasses.replace(cfg.optimizer, guard_scale=8, lr=base.optimizer.lr) == base.optimizer
+    # booleans are spelt true / false, in any case
+    off = load_problem(PROBLEMS["robust"], optimizer_override(["resample_noise=False"])).optimizer
+    assert base.optimizer.resample_noise is True and off.resample_noise is False
+    assert dataclasses.replace(off, resample_noise=True) == base.optimizer
