@@ -39,11 +39,11 @@ def default_popsize(n: int) -> int:
     return 4 + int(3 * math.log(n))
 
 
-def generations(budget: int, popsize: int, batch: int, method: str = "cmaes") -> int:
-    """Whole generations within ``budget`` simulations; ParameterError when not even one fits."""
+def generations(budget: int, popsize: int, batch: int, method: str = "cmaes", field: str = "baseline.budget") -> int:
+    """Whole generations within ``budget`` simulations; ParameterError (naming ``field``) when not even one fits."""
     per_gen = popsize * batch
     if isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < per_gen:
-        raise ParameterError(f"baseline.budget = {budget!r} simulations is smaller than one {method} generation "
+        raise ParameterError(f"{field} = {budget!r} simulations is smaller than one {method} generation "
                              f"(popsize {popsize} x {batch} scenarios = {per_gen} simulations); "
                              f"allowed: >= {per_gen}")
     return int(budget) // per_gen

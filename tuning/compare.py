@@ -134,8 +134,7 @@ def check_budget(name: str, cfg, budget: int | None, methods: list[str]) -> None
     B = int(budget or cfg.baseline_budget())
     for m in methods:
         if m == "cmaes":
-            need, what = cfg.baseline.population(count_scalars(build_reparam(cfg).init())) * cfg.batch_size(), \
-                "one pycma generation"
+            need, what = cfg.generation_sims(count_scalars(build_reparam(cfg).init())), "one pycma generation"
         else:
             need, what = method_optimizer(cfg, m).sims_per_step(cfg.batch_size()), f"one {m} step"
         if B < need:
@@ -201,17 +200,11 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
             res = {"sims": [], "train": [], "heldout": []}
             finals = []
             pop = cfg.baseline.population(n)
-            gens = B // (pop * cfg.batch_size())
+            gens = B // cfg.generation_sims(n)
             every = max(1, gens // N_EVAL)
             curves = []
             for seed in seeds:
-                tu = Tuner(tobj, train, cfg.optimizer, seed)
-                stream = {"key": jax.random.PRNGKey(seed)}
-
-                def batch_fn(g, tu=tu, stream=stream):
-                    stream["key"], sub = jax.random.split(stream["key"])
-                    return tu.batch(sub)
-
+                batch_fn = Tuner(tobj, train, cfg.optimizer, seed).batch_stream()
                 pts = [(0, z0)]
                 cb = lambda g, d, pts=pts: pts.append((d["sims"], d["z"])) if (g % every == 0 or g == gens - 1) else None
                 b = run_baseline(tobj, batch_fn, z0, method="cmaes", popsize=pop, sigma0=cfg.baseline.sigma0,
@@ -224,7 +217,7 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
                 tr, ho = ev([c[k][1] for c in curves])
                 res["train"].append(tr)
                 res["heldout"].append(ho)
-            info = {"popsize": pop, "generations": gens, "sims_per_step": pop * cfg.batch_size(), "steps": gens,
+            info = {"popsize": pop, "generations": gens, "sims_per_step": cfg.generation_sims(n), "steps": gens,
                     "sims_used": finals}
         else:
             ocfg = method_optimizer(cfg, m)

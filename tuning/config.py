@@ -493,6 +493,10 @@ class TuneConfig:
     def baseline_budget(self) -> int:
         return int(self.baseline.budget) if self.baseline.budget else self.gradient_sims()
 
+    def generation_sims(self, n_scalars: int) -> int:
+        """Simulations one baseline generation costs: its population for ``n_scalars`` x the batch."""
+        return self.baseline.population(n_scalars) * self.batch_size()
+
 
 def _sub(cls, data: Any, where: str, default=None):
     if data is None:
@@ -570,15 +574,11 @@ def check(cfg: TuneConfig) -> Reparam:
     _check_pos("output", "checkpoint_every", cfg.checkpoint_every, integer=True)
     rp = build_reparam(cfg)
     if cfg.baseline.method != "none":
-        n = count_scalars(rp.init())
-        pop = cfg.baseline.population(n)
-        gen = pop * cfg.batch_size()
-        budget = cfg.baseline_budget()
-        if budget < gen:
-            field = "baseline.budget" if cfg.baseline.budget else "baseline.budget (0: the gradient tuner's simulations)"
-            raise ParameterError(
-                f"{field} = {budget} simulations is smaller than one {cfg.baseline.method} generation "
-                f"(popsize {pop} x {cfg.batch_size()} scenarios = {gen} simulations); allowed: >= {gen}")
+        from .baseline import generations
+
+        field = "baseline.budget" if cfg.baseline.budget else "baseline.budget (0: the gradient tuner's simulations)"
+        generations(cfg.baseline_budget(), cfg.baseline.population(count_scalars(rp.init())), cfg.batch_size(),
+                    cfg.baseline.method, field)
     return rp
 
 

@@ -174,6 +174,18 @@ class Tuner:
             sc = sc.with_keys(k_noise)
         return sc
 
+    def batch_stream(self):
+        """The draws of this tuner's steps as a function ``generation -> Scenarios`` for the baseline:
+        generation ``g`` gets the batch (scenarios and noise) step ``g`` draws from the run's seed. Call it
+        in order ``0, 1, ...`` (it keeps the key)."""
+        stream = {"key": jax.random.PRNGKey(self.seed)}
+
+        def batch_fn(g: int) -> Scenarios:
+            stream["key"], sub = jax.random.split(stream["key"])
+            return self.batch(sub)
+
+        return batch_fn
+
     def draw(self, key, z: dict, train: Scenarios, sigma) -> tuple:
         """The random inputs of one step, a pure function of its key: ``(next key, scenario batch,
         smoothing offsets or None)`` (jitted as :attr:`_draw`; vmapped over problems by

@@ -179,15 +179,8 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
 
     comparison, base_params, base_s = None, None, 0.0
     if baseline and cfg.baseline.method != "none":
-        stream = {"key": jax.random.PRNGKey(cfg.seed)}
-
-        def batch_fn(g):
-            # The tuner's own minibatch/noise stream, generation g <-> iteration g (called in order).
-            stream["key"], sub = jax.random.split(stream["key"])
-            return s.tuner.batch(sub)
-
         t1 = time.perf_counter()
-        b = run_baseline(s.train_obj, batch_fn, z0, method=cfg.baseline.method,
+        b = run_baseline(s.train_obj, s.tuner.batch_stream(), z0, method=cfg.baseline.method,
                          popsize=cfg.baseline.population(count_scalars(z0)), sigma0=cfg.baseline.sigma0,
                          budget=cfg.baseline_budget(), seed=cfg.seed, eval_fn=s.eval_train, progress=progress)
         base_s = time.perf_counter() - t1

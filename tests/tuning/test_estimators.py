@@ -326,3 +326,21 @@ def test_guard_scale_of_one_keeps_the_run_fingerprint():
     assert fingerprint(cfg) == fingerprint(old)  # run folders made before the field still resume
     cfg["optimizer"]["guard_scale"] = 4.0
     assert fingerprint(cfg) != fingerprint(old)
+
+
+@pytest.mark.parametrize("estimator", ["pathwise", "zero_order"])
+def test_baseline_stream_draws_what_each_tuner_step_draws(estimator):
+    # pycma's generation g and the gradient tuner's step g see the same scenarios and noise keys
+    obj, sc = Fake(), scenarios(6, 3)
+    tu = Tuner(obj, sc, _cfg(estimator, iterations=4, batch_size=3), seed=5)
+    z0 = {"a": jnp.asarray(0.0), "b": jnp.asarray([0.0, 0.0])}
+    st, stream = tu.init(z0), tu.batch_stream()
+    seen = []
+    for g in range(4):
+        args, key, _ = tu.inputs(st)
+        drawn = stream(g)
+        for a, b in zip(args[2], drawn):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        seen.append(np.asarray(drawn.seed).tolist())
+        st = st._replace(key=key)
+    assert len({tuple(s) for s in seen}) > 1  # the minibatches do change between steps
