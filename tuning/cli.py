@@ -143,6 +143,8 @@ def run(args) -> int:
     if str(rep.get("picked", "")).startswith("start"):
         print("gradient tuner: no iterate passed the stability certificate; its point is the START point", file=log)
     print(f"recommended (best_params.json): {rep['recommended']}", file=log)
+    if (rep.get("gradient_spikes") or {}).get("hint"):
+        print(rep["gradient_spikes"]["hint"], file=log)
     if rep.get("comparison"):
         print(rep["comparison"]["verdict"], file=log)
     out = str(args.out or cfg.out_dir)

@@ -99,6 +99,42 @@ def _grad_norm_summary(history: list) -> dict:
     return out
 
 
+SPIKE_RATIO = 100.0
+"""A step's gradient is a spike when its raw norm exceeds this many times the run's median ``|loss|``."""
+SPIKE_SHARE = 0.1
+"""Share of spiking steps from which the report suggests a sampling estimator."""
+
+
+def gradient_spikes(history: list, estimator: str) -> dict | None:
+    """How often a first-order estimator's raw gradient norm exceeded ``SPIKE_RATIO`` x the run's median ``|loss|``.
+
+    The pathwise derivative through a limit-cycling or contact-losing loop is exact locally but
+    1e2-1e20x the size of the loss's change over a step (docs/tuning.md). In the comparison study such
+    objectives are where ``zero_order`` with a trust region matches pycma and ``pathwise`` stays near its
+    start. Returns ``{"steps", "spikes", "ratio_max", "hint"}`` (``hint``: a sentence when at least
+    ``SPIKE_SHARE`` of the steps spiked, else ``None``), or ``None`` for the zero-order and blended
+    estimators (their estimates are not pathwise derivatives) and for runs without finite values."""
+    if estimator in ("zero_order", "alpha_order"):
+        return None
+    rows = [(r.get("grad_norm_total"), r.get("loss")) for r in history]
+    rows = [(g, L) for g, L in rows if g is not None and L is not None and math.isfinite(g) and math.isfinite(L)]
+    if not rows:
+        return None
+    scale = float(np.median([abs(L) for _, L in rows]))
+    if not scale > 0:
+        return None
+    ratios = np.array([g for g, _ in rows]) / scale
+    spikes = int(np.sum(ratios > SPIKE_RATIO))
+    hint = None
+    if spikes >= SPIKE_SHARE * len(rows):
+        hint = (f"The {estimator} gradient spiked in {spikes} of {len(rows)} steps (raw norm above {SPIKE_RATIO:g}x the "
+                f"median loss, up to {ratios.max():.3g}x). Such spikes typically come from training loops that "
+                "limit-cycle or lose contact, where the pathwise derivative is exact locally but misleading; on "
+                "such objectives try "
+                "`--estimator zero_order --guard-scale 8` (docs/tuning.md, \"Trust region\").")
+    return {"steps": len(rows), "spikes": spikes, "ratio_max": float(ratios.max()), "hint": hint}
+
+
 def _bounds_hit(rp, z) -> dict:
     """Tuned scalars pinned at a bound: ``{path: (side, bound value)}``."""
     from .reparam import at_bound
@@ -255,6 +291,7 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
         "comparison": comparison,
         "gradcheck": gc,
         "grad_norms": _grad_norm_summary(st.history),
+        "gradient_spikes": gradient_spikes(st.history, cfg.optimizer.estimator),
         "stability_table": stab_table,
         "timing": {"tune_s": tune_s, "baseline_s": base_s, "certify_s": certify_s,
                    "total_s": time.perf_counter() - t_start},

@@ -33,6 +33,8 @@ def markdown(rep: dict) -> str:
     for k, (side, b) in (rep.get("bounds_hit") or {}).items():
         L.append(f"`{k}` ends pinned at its {side} bound {b:g}: the bounded transform's sigmoid is saturated "
                  "there, so its z-gradient vanishes; widen the bound if the optimum lies beyond it.")
+    if (rep.get("gradient_spikes") or {}).get("hint"):
+        L.append(rep["gradient_spikes"]["hint"])
     if rep.get("certification_note"):
         L.append(f"**{rep['certification_note']}**")
     L.append(f"Gradient tuner's point: `{rep['picked']}` iterate (certified on the training worlds, the tuner's "

@@ -286,3 +286,39 @@ def test_report_budget_line_says_what_a_simulation_costs():
     assert "forward runs, so each simulation costs one forward run" in budget({**rep, "estimator": "zero_order"})
     line = budget({**rep, "estimator": "pathwise"})
     assert "about 4.25x a forward run" in line and "zero_order" not in line
+
+
+def _history(norms, losses):
+    return [{"grad_norm_total": g, "loss": L} for g, L in zip(norms, losses)]
+
+
+def test_gradient_spikes_suggest_a_sampling_estimator_only_when_steps_spike():
+    from tuning.pipeline import SPIKE_RATIO, gradient_spikes
+
+    calm = _history([3.0, 0.5, 80.0, 2.0] * 5, [4.0, 3.9, 3.8, 3.7] * 5)  # at most 21x the median loss
+    r = gradient_spikes(calm, "pathwise")
+    assert r["spikes"] == 0 and r["hint"] is None and r["steps"] == 20
+    # 2 of 20 steps at 1e6 x the loss: a tenth of the run spikes -> the hint, with the counts
+    rough = _history([3.0] * 18 + [4e6, 1e26], [4.0] * 20)
+    r = gradient_spikes(rough, "pathwise")
+    assert r["spikes"] == 2 and r["ratio_max"] == pytest.approx(2.5e25)
+    assert "spiked in 2 of 20 steps" in r["hint"] and "--estimator zero_order --guard-scale 8" in r["hint"]
+    # one spike in 20 is below the share; the threshold is a strict ratio to the median |loss|
+    assert gradient_spikes(_history([3.0] * 19 + [1e9], [4.0] * 20), "windowed")["hint"] is None
+    edge = _history([SPIKE_RATIO * 4.0] * 20, [4.0] * 20)
+    assert gradient_spikes(edge, "pathwise")["spikes"] == 0
+    # skipped (non-finite) steps are left out; zero-order estimates are not pathwise derivatives
+    holes = rough + _history([None, float("nan")], [None, 4.0])
+    assert gradient_spikes(holes, "smoothing")["steps"] == 20
+    assert gradient_spikes(rough, "zero_order") is None and gradient_spikes(rough, "alpha_order") is None
+    assert gradient_spikes(_history([None], [None]), "pathwise") is None
+
+
+def test_report_carries_the_gradient_spike_hint():
+    from tuning.report import markdown
+
+    rep = json.loads(open("tuning/results/robust_membranes/report.json").read())
+    assert "spiked" not in markdown({**rep, "gradient_spikes": None})
+    md = markdown({**rep, "gradient_spikes": {"steps": 20, "spikes": 5, "ratio_max": 1e9, "hint": "The pathwise "
+                                              "gradient spiked in 5 of 20 steps"}})
+    assert "The pathwise gradient spiked in 5 of 20 steps" in md
