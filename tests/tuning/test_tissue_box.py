@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import subprocess
 import sys
 
@@ -119,6 +120,7 @@ def test_map_files(tiny_map, tmp_path):
                                                              "membrane.a_hc": (mem[:, 1] / 1.5 / mem[:, 0]).tolist()}},
             "budget_iterations": 2, "sweep_s": 0.0, "notes": [], "robust_params": {}, "robust_set": "best", "commands": {"robust": "x", "default": "y"},
             "controllers": {"pid_dob": {"oracle": res.maxae.tolist(), "robust": rob.tolist(), "default": rob.tolist(),
+                                        "gains": {k: v.tolist() for k, v in res.gains.items()},
                                         "tune_s": 0.0, "pass_rate": {"oracle": oracle.pass_rate(res.maxae),
                                                                      "robust": oracle.pass_rate(rob),
                                                                      "default": oracle.pass_rate(rob)}}}}
@@ -126,7 +128,35 @@ def test_map_files(tiny_map, tmp_path):
     assert all(p.exists() for p in paths)
     back = json.loads((tmp_path / "map.json").read_text())
     assert back["controllers"]["pid_dob"]["oracle"] == res.maxae.tolist()
-    assert "| pid_dob |" in (tmp_path / "map.md").read_text()
+    md = (tmp_path / "map.md").read_text()
+    assert "| pid_dob |" in md
+    # the oracle's gains per point: the box config's tuned scalars of each point's own set, one md row each
+    assert set(back["controllers"]["pid_dob"]["gains"]) == {"kp", "ki", "kd", "f_q"}
+    for path, vals in back["controllers"]["pid_dob"]["gains"].items():
+        assert vals == [float(np.asarray(jaxforce.paths.get_path(p, path))) for p in res.params]
+        assert f"| pid_dob | `{path}` |" in md
+    # the stiffness the table sorts by: dF/dx = nu lam x^(nu-1) at x = (0.1 N / lam)^(1/nu)
+    lam, nu = mem[:, 0], mem[:, 2]
+    x = (mapping.STIFFNESS_FORCE / lam) ** (1 / nu)
+    np.testing.assert_allclose(mapping.contact_stiffness_of(fake), nu * lam * x ** (nu - 1), rtol=1e-12)
+    # --replot rewrites map.md (and map.png) from map.json alone, with the run's own command
+    (tmp_path / "map.md").unlink()
+    assert set(mapping.replot(tmp_path)) == {tmp_path / "map.md", tmp_path / "map.png"}
+    assert (tmp_path / "map.md").read_text() == md and "Command: `jaxforce map`" in md
+
+
+def test_rank_correlation_of_the_gains_table():
+    a = np.array([1.0, 2.0, 3.0, 4.0])
+    assert mapping._rank_correlation(a, a ** 3) == pytest.approx(1.0)
+    assert mapping._rank_correlation(a, -a) == pytest.approx(-1.0)
+    assert math.isnan(mapping._rank_correlation(a, np.ones(4)))
+    # with ties (points that kept the same gain set), against scipy's
+    from scipy.stats import spearmanr
+
+    rng = np.random.default_rng(3)
+    k, g = rng.lognormal(size=200), np.round(rng.normal(size=200), 1)
+    g[:60] = 0.5
+    assert mapping._rank_correlation(g, k) == pytest.approx(spearmanr(g, k).statistic, rel=1e-12)
 
 
 def test_box_evaluate_counts_every_run_once():

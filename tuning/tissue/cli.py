@@ -35,7 +35,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--too-large", choices=("shrink", "refuse"), default="shrink",
                    help="a design that does not fit memory: tune it in chunks (default) or refuse")
     p.add_argument("--out", default="tuning/results/tissue_box/map", help="output folder")
-    p.add_argument("--replot", action="store_true", help="only redraw OUT/map.png from OUT/map.json")
+    p.add_argument("--replot", action="store_true", help="only redraw OUT/map.png and rewrite OUT/map.md from OUT/map.json "
+                   "(no simulation)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -70,7 +71,8 @@ def run(args) -> int:
     from . import mapping
 
     if args.replot:
-        print(f"wrote {mapping.replot(args.out)}")
+        for f in mapping.replot(args.out):
+            print(f"wrote {f}")
         return 0
     if args.lhs is not None:
         design = mapping.MapDesign(kind="lhs", n=args.lhs, seed=args.seed, freq=args.freq, duration=args.duration)

@@ -145,6 +145,7 @@ def run_map(design: MapDesign, controllers: Sequence[str] = CONTROLLERS, *, budg
             "oracle": orc.tolist(), "robust": rob.tolist(), "default": dft.tolist(),
             "start": pr.start_maxae.tolist(), "train_tuned_mN": pr.train_tuned.tolist(),
             "train_start_mN": pr.train_start.tolist(),
+            "gains": {k: v.tolist() for k, v in pr.gains.items()},
             "robust_set": robust.get(c, "defaults (no robust set found)"),
             "pass_rate": {"oracle": oracle.pass_rate(orc), "robust": oracle.pass_rate(rob),
                           "default": oracle.pass_rate(dft)},
@@ -179,17 +180,67 @@ def pass_table_md(res: dict) -> str:
     return "\n".join(rows)
 
 
-def write(res: dict, out_dir: str | Path, argv: Sequence[str] = ()) -> list[Path]:
-    """``map.json``, ``map.md`` and ``map.png`` (heatmaps) in ``out_dir``."""
-    from jaxforce.io import atomic_write_text, ensure_writable_dir, manifest, write_json
+STIFFNESS_FORCE = 0.1
+"""N: the force at which :func:`contact_stiffness_of` gives each point's contact stiffness (mid reference)."""
 
-    from .plots import plot_map
 
-    out = ensure_writable_dir(out_dir)
-    res = dict(res, manifest=manifest({"design": res["design"], "budget": res["budget_iterations"]},
-                                      res["design"]["seed"], argv=list(argv)))
-    write_json(out / "map.json", res)
-    png = plot_map(res, out / "map.png")
+def contact_stiffness_of(res: dict) -> np.ndarray:
+    """Each design point's contact stiffness ``dF/dx`` at ``STIFFNESS_FORCE``, N/m (eq. 3, at rest)."""
+    from jaxforce.world.contact import Membrane, contact_stiffness, indentation_for_force
+
+    d = res["design"]
+    names = list(d["columns"])
+    mem = oracle.membranes_of_design(names, np.array([d["columns"][n] for n in names]).T, d["nu"])
+    m = Membrane(lam=mem[:, 0], gamma=mem[:, 1], nu=mem[:, 2])
+    return np.asarray(contact_stiffness(indentation_for_force(np.full(len(mem), STIFFNESS_FORCE), m), m), float)
+
+
+def _ranks(x: np.ndarray) -> np.ndarray:
+    """Ranks ``0 .. N-1`` of ``x``, tied values sharing their mean rank."""
+    r = np.empty(len(x))
+    r[np.argsort(x, kind="stable")] = np.arange(len(x))
+    _, inv = np.unique(x, return_inverse=True)
+    return (np.bincount(inv, weights=r) / np.bincount(inv))[inv]
+
+
+def _rank_correlation(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman's rank correlation (ties share their mean rank, as points that kept the same set do);
+    NaN when either side is constant."""
+    ra, rb = _ranks(np.asarray(a, float)), _ranks(np.asarray(b, float))
+    return float(np.corrcoef(ra, rb)[0, 1]) if np.std(ra) > 0 and np.std(rb) > 0 else math.nan
+
+
+def gains_table_md(res: dict) -> str:
+    """Per controller, how the oracle's gains follow the tissue: the median of each tuned scalar in the least,
+    middle and most damped third of the points (``a_hc``), and its rank correlation with each tissue column
+    of the design that varies and with the contact stiffness (:func:`contact_stiffness_of`). Empty when
+    ``map.json`` holds no gains (maps written before they were kept)."""
+    with_gains = {c: r for c, r in res["controllers"].items() if r.get("gains")}
+    if not with_gains:
+        return ""
+    cols = {n: np.asarray(v, float) for n, v in res["design"]["columns"].items() if np.ptp(np.asarray(v, float)) > 0}
+    cols[f"k at {STIFFNESS_FORCE:g} N"] = contact_stiffness_of(res)
+    a = np.asarray(res["design"]["columns"]["membrane.a_hc"], float)
+    lo, hi = np.quantile(a, [1 / 3, 2 / 3])
+    thirds = (a <= lo, (a > lo) & (a <= hi), a > hi)
+    short = lambda n: n.removeprefix("membrane.")
+    rows = [f"Oracle gains against the tissue: median per third of the points by damping `a_hc` (<= {lo:.3g}, up to "
+            f"{hi:.3g}, above, s/m) and rank correlation over all points with each tissue column and with the "
+            f"contact stiffness `k = dF/dx` at {STIFFNESS_FORCE:g} N, N/m (eq. 3). A gain schedule would follow "
+            "the column with the strongest correlation.", "",
+            "| controller | gain | low a_hc | middle | high a_hc | " + " | ".join(f"corr. {short(n)}" for n in cols) + " |",
+            "|---|---|---|---|---|" + "---|" * len(cols)]
+    for c, r in with_gains.items():
+        for path, vals in r["gains"].items():
+            v = np.asarray(vals, float)
+            med = " | ".join(f"{np.median(v[t]):.4g}" for t in thirds)
+            cor = " | ".join(f"{_rank_correlation(v, x):+.2f}" for x in cols.values())
+            rows.append(f"| {c} | `{path}` | {med} | {cor} |")
+    return "\n".join(rows)
+
+
+def markdown(res: dict, argv: Sequence[str] = ()) -> str:
+    """``map.md``: the design, the pass-rate table, the oracle's gains against the tissue, timings and commands."""
     d = res["design"]
     n = len(next(iter(d["columns"].values())))
     timing = "; ".join(f"{c}: {r['tune_s']:.0f} s" for c, r in res["controllers"].items())
@@ -203,23 +254,45 @@ def write(res: dict, out_dir: str | Path, argv: Sequence[str] = ()) -> list[Path
           "gradient and CMA-ES points, the box config's warm start and the defaults; scored on the evaluation "
           "run.", "",
           pass_table_md(res), "",
+          gains_table_md(res), "",
           f"Sweeps (robust and default sets): {res['sweep_s']:.0f} s. Oracle tuning wall time: {timing}. "
           + (f"Whole map: {res['wall_s']:.0f} s on {res['cores']} cores (load average {res['loadavg_start']:.1f} "
              "at the start), compiles included." if res.get("wall_s") is not None and res.get("loadavg_start") is not None
              else ""), "",
           f"Robust-set sweep: `{res['commands']['robust']}`", "", f"Default sweep: `{res['commands']['default']}`"]
     md += [f"- note: {x}" for x in res["notes"]]
-    atomic_write_text(out / "map.md", "\n".join(md) + "\n")
+    return "\n".join(md) + "\n"
+
+
+def write(res: dict, out_dir: str | Path, argv: Sequence[str] = ()) -> list[Path]:
+    """``map.json``, ``map.md`` and ``map.png`` (heatmaps) in ``out_dir``."""
+    from jaxforce.io import atomic_write_text, ensure_writable_dir, manifest, write_json
+
+    from .plots import plot_map
+
+    out = ensure_writable_dir(out_dir)
+    res = dict(res, manifest=manifest({"design": res["design"], "budget": res["budget_iterations"]},
+                                      res["design"]["seed"], argv=list(argv)))
+    write_json(out / "map.json", res)
+    png = plot_map(res, out / "map.png")
+    atomic_write_text(out / "map.md", markdown(res, argv))
     return [out / "map.json", out / "map.md", png]
 
 
-def replot(out_dir: str | Path) -> Path:
-    """Redraw ``map.png`` from ``map.json`` (no simulation)."""
+def replot(out_dir: str | Path) -> list[Path]:
+    """Redraw ``map.png`` and rewrite ``map.md`` from ``map.json`` (no simulation; the manifest and its
+    command stay the run's)."""
     import json
+
+    from jaxforce.io import atomic_write_text
 
     from .plots import plot_map
 
     f = Path(out_dir) / "map.json"
     if not f.exists():
         raise ParameterError(f"tissue map: --replot: no {str(f)!r}; allowed: a folder written by jaxforce map")
-    return plot_map(json.loads(f.read_text()), Path(out_dir) / "map.png")
+    res = json.loads(f.read_text())
+    md = Path(out_dir) / "map.md"
+    atomic_write_text(md, markdown(res, (res.get("manifest") or {}).get("argv") or ()))
+    return [plot_map(res, Path(out_dir) / "map.png"), md]
+

@@ -115,6 +115,8 @@ class PointsResult:
       train_tuned: the training objective (MaxAE, mN) of the best candidate other than the start
         (the tuned point and the ``also`` sets); train_start: the start's.
       status: the evaluation run's status code at the oracle's point.
+      gains: the tuned scalars of ``params`` as columns, ``{path: (N,) array}`` (the box config's
+        ``tune.params``): what a gain schedule over the tissue would interpolate.
     """
 
     params: list
@@ -124,6 +126,15 @@ class PointsResult:
     train_start: np.ndarray
     status: np.ndarray
     notes: tuple = ()
+    gains: dict = dataclasses.field(default_factory=dict)
+
+
+def gain_columns(rp, params: list) -> dict:
+    """``{path: (N,) array}``: the value of each scalar that ``rp`` tunes, in each of the ``N`` pytrees."""
+    from jaxforce.paths import get_path
+
+    return {s.path: np.array([float(np.asarray(get_path(p, s.path))) for p in params]) for s in rp.specs
+            if np.size(get_path(params[0], s.path)) == 1} if params else {}
 
 
 def _evaluate(cfg, zs: list, membranes: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -232,7 +243,7 @@ def tune_points(controller: str, membranes, budget: int, seed: int, *, freq: flo
     notes = ((note,) if note else ()) + (f"candidates per point: tuned, start, {', '.join(also)}; picked "
                                          f"{np.bincount(best, minlength=len(cands)).tolist()}",) * bool(also)
     tuned = np.min(np.stack(scores)[[0] + list(range(2, len(scores)))], axis=0)
-    return PointsResult(params, maxae, start_maxae, tuned, start_j, code, notes)
+    return PointsResult(params, maxae, start_maxae, tuned, start_j, code, notes, gain_columns(rp, params))
 
 
 def pass_rate(maxae: np.ndarray) -> float:
