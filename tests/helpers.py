@@ -34,3 +34,17 @@ def run_metrics(name: str, params, freq: float = 1.0, duration: float = 2.0, all
     res = jf.simulate(ctrl, params, jf.world("default"), jf.sinusoid(freq), jax.random.PRNGKey(0), duration=duration,
                       options=jf.SimOptions(record=False), allow_unstable=allow_unstable)
     return jf.metrics(res), res.status
+
+
+def assert_module_refuses(module: str, args: list, words: list, out=None, timeout: float = 300) -> None:
+    """``python -m module *args`` exits 2 with one stderr line holding every one of ``words``, and has not
+    created ``out`` (a folder it was pointed at): the bad-input rule, checked from outside the process."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    run = subprocess.run([sys.executable, "-m", module, *map(str, args)], capture_output=True, text=True,
+                         timeout=timeout)
+    assert run.returncode == 2, run.stderr
+    assert run.stderr.strip().count("\n") == 0 and all(w in run.stderr for w in words), run.stderr
+    assert out is None or not Path(out).exists()

@@ -7,6 +7,8 @@ import sys
 
 import pytest
 
+from ..helpers import assert_module_refuses
+
 
 def test_cost_ratio_is_taken_within_each_round(monkeypatch):
     """fwd and grad alternate; each round's ratio uses that round's two timings, so a load step
@@ -61,11 +63,9 @@ def test_train_objective_override_replaces_fields_and_names_bad_input():
             train_objective_override(bad)
 
 
-def test_compare_cli_refuses_a_bad_surrogate_before_compiling():
-    run = subprocess.run([sys.executable, "-m", "tuning.compare", "--train-objective", "maxae=foo", "--out",
-                          "/nonexistent/never-written"], capture_output=True, text=True, timeout=300)
-    assert run.returncode == 2
-    assert run.stderr.strip().count("\n") == 0 and "objective.maxae" in run.stderr and "foo" in run.stderr
+def test_compare_cli_refuses_a_bad_surrogate_before_compiling(tmp_path):
+    assert_module_refuses("tuning.compare", ["--train-objective", "maxae=foo", "--out", tmp_path / "never"],
+                          ["objective.maxae", "foo"], tmp_path / "never")
 
 
 @pytest.mark.parametrize("args, words", [
@@ -74,11 +74,7 @@ def test_compare_cli_refuses_a_bad_surrogate_before_compiling():
     (["--problems", "robust", "--methods", "smoothing", "--budget", "60"], ["one smoothing step", ">= 96"]),
 ])
 def test_compare_cli_refuses_a_budget_below_one_step_before_compiling(args, words, tmp_path):
-    run = subprocess.run([sys.executable, "-m", "tuning.compare", *args, "--out", str(tmp_path / "never")],
-                         capture_output=True, text=True, timeout=300)
-    assert run.returncode == 2, run.stderr
-    assert run.stderr.strip().count("\n") == 0 and all(w in run.stderr for w in words), run.stderr
-    assert not (tmp_path / "never").exists()
+    assert_module_refuses("tuning.compare", [*args, "--out", tmp_path / "never"], words, tmp_path / "never")
 
 
 @pytest.mark.parametrize("items, words", [
@@ -90,11 +86,8 @@ def test_compare_cli_refuses_a_budget_below_one_step_before_compiling(args, word
 ])
 def test_compare_cli_refuses_a_bad_optimizer_override_before_compiling(items, words, tmp_path):
     args = [a for it in items for a in ("--optimizer", it)]
-    run = subprocess.run([sys.executable, "-m", "tuning.compare", "--problems", "robust", *args, "--out",
-                          str(tmp_path / "never")], capture_output=True, text=True, timeout=300)
-    assert run.returncode == 2, run.stderr
-    assert run.stderr.strip().count("\n") == 0 and all(w in run.stderr for w in words), run.stderr
-    assert not (tmp_path / "never").exists()
+    assert_module_refuses("tuning.compare", ["--problems", "robust", *args, "--out", tmp_path / "never"], words,
+                          tmp_path / "never")
 
 
 def test_optimizer_override_replaces_only_the_named_fields():
