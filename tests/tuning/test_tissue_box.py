@@ -5,8 +5,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -14,6 +12,8 @@ import pytest
 import jaxforce
 from jaxforce import ParameterError
 from tuning.tissue import box, mapping, oracle
+
+from ..helpers import assert_module_refuses
 
 SHORT = 0.2  # s: a few hundred control steps keep each compile and run short
 
@@ -46,12 +46,9 @@ def test_box_sample_bad_input(kw, field):
         box.BoxSample(**kw).check()
 
 
-def test_cli_bad_input_exit_2_one_line():
-    r = subprocess.run([sys.executable, "-m", "tuning.tissue.cli", "--grid", "0x4", "--out", "/tmp/unused"],
-                       capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "n_lam = 0" in lines[0] and "[1, 4096]" in lines[0]
+def test_cli_bad_input_exit_2_one_line(tmp_path):
+    assert_module_refuses("tuning.tissue.cli", ["--grid", "0x4", "--out", tmp_path / "never"],
+                          ["n_lam = 0", "[1, 4096]"], tmp_path / "never")
 
 
 def test_plan_chunks_shrinks_or_refuses():
@@ -206,3 +203,26 @@ def test_stable_share_counts_unstable_box_membranes(tmp_path, capsys):
     shares = [row["unstable_share"] for row in doc["rows"]]
     assert shares[0] == pytest.approx(np.mean(r > 1.0)) and shares[1] < shares[0]
     assert doc["manifest"]["seed"] == 3
+
+
+def test_schedule_switch_is_the_best_threshold_on_a_toy_box():
+    from tuning.tissue import schedule
+
+    a = np.array([10.0, 20.0, 30.0, 40.0, 50.0, 60.0])
+    low = np.array([True, True, True, False, False, False])   # the high-gain set passes light damping
+    high = np.array([False, False, True, True, True, False])  # the robust set passes the rest, bar one
+    t, rate = schedule.best_switch(a, low, high)
+    assert t == 25.0 and rate == pytest.approx(5 / 6)  # ties (25 and 35) keep the lower switch
+    np.testing.assert_array_equal(schedule.schedule_mask(a, low, high, t), [True, True, True, True, True, False])
+    # the ends: every point on one set
+    assert schedule.best_switch(a, np.zeros(6, bool), np.ones(6, bool)) == (9.0, 1.0)
+    assert schedule.best_switch(a, np.ones(6, bool), np.zeros(6, bool)) == (61.0, 1.0)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--map", "no/such/dir"], ["--map 'no/such/dir' holds no map.json"]),
+    (["--controllers", "nope"], ["controller = 'nope' is not in"]),
+    (["--lhs", "0"], ["n = 0", "allowed: an integer in [1, 10000000]"]),
+])
+def test_schedule_cli_bad_input_exit_2_one_line(args, words, tmp_path):
+    assert_module_refuses("tuning.tissue.schedule", [*args, "--out", tmp_path / "never"], words, tmp_path / "never")

@@ -26,15 +26,22 @@ FORCES = (0.02, 0.1, 0.2)
 
 def radii(controller: str, params_file: str, n: int, seed: int, forces=FORCES) -> np.ndarray:
     """Worst radius over ``forces`` on each of ``n`` box membranes (:func:`tuning.objective.sample_membranes`), ``(n,)``."""
+    from tuning.objective import sample_membranes
+
+    return radii_on(controller, params_file, *sample_membranes(n, seed), forces=forces)
+
+
+def radii_on(controller: str, params_file: str, lam, gamma, nu, forces=FORCES) -> np.ndarray:
+    """Worst radius over ``forces`` on each membrane ``(lam N/m^nu, gamma N s/m^(nu+1), nu)`` (arrays ``(n,)``),
+    default world; ``params_file`` ``"default"``: the shipped defaults."""
     import jax
     import jax.numpy as jnp
 
     import jaxforce as jf
-    from tuning.objective import sample_membranes
 
     ctrl = jf.controller(controller)
     params = ctrl.default_params() if params_file == "default" else jf.load_params(params_file, controller)[1]
-    lam, gamma, nu = (jnp.asarray(a) for a in sample_membranes(n, seed))
+    lam, gamma, nu = (jnp.asarray(a, dtype=jnp.result_type(float)) for a in (lam, gamma, nu))
     w0 = jf.world("default")
     worlds = jax.vmap(lambda l, g, v: w0.replace(membrane=w0.membrane.replace(lam=l, gamma=g, nu=v)))(lam, gamma, nu)
     F = jnp.asarray(forces)
