@@ -6,7 +6,8 @@ The design is a sweep design (:func:`jaxforce.plan_sweep`): a grid over ``lam`` 
 :func:`jaxforce.run_sweep` on that design; the oracle with :func:`tuning.tissue.oracle.tune_points`.
 Where the oracle passes and the robust set does not, one gain set is not enough there (gain
 scheduling over the tissue would be needed); where neither passes, no tuning of that controller's
-parameters found a passing point within the budget.
+parameters found a passing point within the budget. ``map.json`` keeps each point's oracle gains, and
+``map.md`` relates them to the tissue (:func:`gains_table_md`), which is what a schedule would follow.
 """
 
 from __future__ import annotations
@@ -295,4 +296,3 @@ def replot(out_dir: str | Path) -> list[Path]:
     md = Path(out_dir) / "map.md"
     atomic_write_text(md, markdown(res, (res.get("manifest") or {}).get("argv") or ()))
     return [plot_map(res, Path(out_dir) / "map.png"), md]
-
