@@ -220,9 +220,12 @@ def test_schedule_switch_is_the_best_threshold_on_a_toy_box():
 
 
 @pytest.mark.parametrize("args, words", [
-    (["--map", "no/such/dir"], ["--map 'no/such/dir' holds no map.json"]),
-    (["--controllers", "nope"], ["controller = 'nope' is not in"]),
+    (["--controllers", "nope"], ["controller = 'nope'", "allowed: ['proposed'"]),
+    (["--low", "proposed=no/such.json"], ["--low proposed=no/such.json: no such file"]),
+    (["--high", "pid_dob=defaults", "--controllers", "proposed"], ["'pid_dob' is not among the controllers"]),
+    (["--low", "proposed"], ["--low 'proposed'", "CONTROLLER=FILE"]),
     (["--lhs", "0"], ["n = 0", "allowed: an integer in [1, 10000000]"]),
+    (["--choose-lhs", "2048", "--choose-seed", "2026"], ["is the measured sample itself"]),
 ])
 def test_schedule_cli_bad_input_exit_2_one_line(args, words, tmp_path):
     assert_module_refuses("tuning.tissue.schedule", [*args, "--out", tmp_path / "never"], words, tmp_path / "never")

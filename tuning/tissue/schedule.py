@@ -5,27 +5,25 @@ damped tissue takes the defaults' high gains, damped tissue the robust set's low
 the simplest schedule built on that: set ``low`` (default: the shipped defaults) where
 ``a_hc <= a_switch``, set ``high`` (default: the robust box set) above.
 
-* ``a_switch`` is chosen on the oracle map's points (``map.json``: both sets' MaxAE per point), and the
-  schedule is then measured on the box sample (2048 points, seed 2026, another sample), with
+* ``a_switch`` is chosen on one box sample (default: the oracle map's points, 1024, seed 4242) and
+  the schedule is measured on another (default: the headline's, 2048, seed 2026), each through
   :func:`tuning.tissue.box.evaluate` for both sets.
 * The schedule uses each tissue's true ``a_hc``, which the controller does not measure; a schedule on
   an *estimated* ``a_hc`` would also carry the estimate's errors. It is a measurement, not a gain set
   to ship.
 * Its certificate is the frozen one: the linearised loop of the set in use at each sampled membrane
-  (:func:`tuning.tissue.stable_share.radii_on`). Switching between two stable loops is not proven
-  stable by that, and the run never switches (each tissue uses one set).
+  (:func:`tuning.tissue.stable_share.radii_on`). Each run uses one set throughout, so switching is
+  never exercised, and two stable loops switched are not proven stable by that.
 
 Usage::
 
-    python -m tuning.tissue.schedule [--map tuning/results/tissue_box/map] [--controllers proposed,...]
-        [--lhs 2048 --seed 2026] [--out tuning/results/tissue_box/schedule]
+    python -m tuning.tissue.schedule [--controllers proposed,...] [--low proposed=FILE] [--high proposed=FILE]
+        [--choose-lhs 1024 --choose-seed 4242] [--lhs 2048 --seed 2026] [--out tuning/results/tissue_box/schedule]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import math
 from pathlib import Path
 from typing import Sequence
 
@@ -36,8 +34,10 @@ from jaxforce import ParameterError
 from . import box as boxmod
 from . import oracle
 
-DEFAULT_MAP = "tuning/results/tissue_box/map"
+CONTROLLERS = ("proposed", "wo_smc", "pid_dob", "mfitsmc")
 DEFAULT_OUT = "tuning/results/tissue_box/schedule"
+CHOOSE = boxmod.BoxSample(n=1024, seed=4242)
+"""Where the switch is chosen: the oracle map's points (``jaxforce map --lhs 1024``, its default seed)."""
 
 
 def schedule_mask(a_hc: np.ndarray, low: np.ndarray, high: np.ndarray, a_switch: float) -> np.ndarray:
@@ -59,80 +59,116 @@ def best_switch(a_hc: np.ndarray, pass_low: np.ndarray, pass_high: np.ndarray) -
     return float(cands[i]), rates[i]
 
 
-def run(map_dir: str | Path = DEFAULT_MAP, controllers: Sequence[str] | None = None,
-        sample: boxmod.BoxSample | None = None, progress: bool = False) -> dict:
-    """Choose each controller's switch on the map and measure the schedule on ``sample``.
+def default_sets(controllers: Sequence[str]) -> tuple[dict, dict]:
+    """``(low, high)``: ``"defaults"`` below the switch and the robust box set (``best_params.json``) above."""
+    return ({c: "defaults" for c in controllers},
+            {c: str(oracle.robust_params_file(c, "best")) for c in controllers})
 
-    Returns ``{"map", "sample", "controllers": {name: {...}}}`` with, per controller, the switch, the
-    pass rates on the map (robust set, schedule, oracle) and on the sample (defaults, robust set,
-    schedule), and the share of the sample where the robust set's, and the set in use's, linearised loop is
-    unstable (sampled-loop radius above 1 at any of the certificate's forces)."""
+
+def check_sets(controllers: Sequence[str], low: dict, high: dict) -> None:
+    """Known controllers, and every set ``"defaults"`` or an existing file (before anything compiles)."""
+    for c in controllers:
+        if c not in CONTROLLERS:
+            raise ParameterError(f"schedule: controller = {c!r}; allowed: {list(CONTROLLERS)}")
+    for side, sets in (("low", low), ("high", high)):
+        for c, f in sets.items():
+            if c not in controllers:
+                raise ParameterError(f"schedule: --{side} {c}={f}: {c!r} is not among the controllers "
+                                     f"{list(controllers)}")
+            if f != "defaults" and not Path(f).is_file():
+                raise ParameterError(f"schedule: --{side} {c}={f}: no such file; allowed: a parameter file or "
+                                     "'defaults'")
+
+
+def _passes(sample: boxmod.BoxSample, sets: dict, controllers: Sequence[str], progress: bool) -> dict:
+    """``{controller: (a_hc, lam, nu, pass mask)}`` of each controller's set on ``sample``."""
+    files = {c: f for c, f in sets.items() if f != "defaults"}
+    tab = boxmod.evaluate(sample, files, controllers, progress=progress)
+    out = {}
+    for c in controllers:
+        sel = np.asarray(tab["table"]["controller"]) == c
+        col = lambda k: np.asarray(tab["table"][k], float)[sel]
+        out[c] = (col("membrane.a_hc"), col("membrane.lam"), col("membrane.nu"), boxmod.pass_mask(tab["table"], c))
+    return {"by_controller": out, "command": tab["command"]}
+
+
+def run(controllers: Sequence[str] = CONTROLLERS, low: dict | None = None, high: dict | None = None,
+        choose: boxmod.BoxSample = CHOOSE, sample: boxmod.BoxSample | None = None, progress: bool = False) -> dict:
+    """Choose each controller's switch on ``choose`` and measure the schedule on ``sample``.
+
+    Args:
+      controllers: which controllers.
+      low, high: ``{controller: parameter file or "defaults"}`` below / above the switch (default:
+        :func:`default_sets`; a controller missing from one takes that default).
+
+    Returns ``{"choose", "sample", "commands", "controllers": {name: {...}}}`` with, per controller, the
+    sets, the switch, the pass rates on ``choose`` (low, high, schedule) and on ``sample`` (low, high,
+    schedule), the share of ``sample`` on the low set, and the share where the high set's, and the set in
+    use's, linearised loop is unstable (sampled-loop radius above 1 at any of the certificate's forces)."""
     from .stable_share import radii_on
 
+    names = list(controllers)
+    d_low, d_high = default_sets(names)
+    low, high = {**d_low, **(low or {})}, {**d_high, **(high or {})}
+    check_sets(names, low, high)
     sample = sample or boxmod.BoxSample()
-    f = Path(map_dir) / "map.json"
-    if not f.is_file():
-        raise ParameterError(f"schedule: --map {str(map_dir)!r} holds no map.json; allowed: a folder written by "
-                             "jaxforce map")
-    res = json.loads(f.read_text())
-    names = list(controllers or res["controllers"])
+    choose.check(), sample.check()
+    got = {(which, side): _passes(smp, sets, names, progress)
+           for which, smp in (("choose", choose), ("sample", sample)) for side, sets in (("low", low), ("high", high))}
+    pct = lambda m: float(np.mean(m))
+    out = {"choose": {"n": choose.n, "seed": choose.seed}, "sample": {"n": sample.n, "seed": sample.seed,
+           "freq": sample.freq, "duration": sample.duration, "world": sample.world},
+           "commands": {f"{w}_{s}": g["command"] for (w, s), g in got.items()}, "controllers": {}}
     for c in names:
-        if c not in res["controllers"]:
-            raise ParameterError(f"schedule: controller = {c!r} is not in {str(f)!r}; allowed: "
-                                 f"{list(res['controllers'])}")
-    sample.check()
-    a_map = np.asarray(res["design"]["columns"]["membrane.a_hc"], float)
-    robust = {c: str(oracle.robust_params_file(c, res.get("robust_set", "best"))) for c in names}
-    ev_def = boxmod.evaluate(sample, {}, names, progress=progress)
-    ev_rob = boxmod.evaluate(sample, robust, names, progress=progress)
-    tab = ev_def["table"]
-    out = {"map": str(f), "sample": {"n": sample.n, "seed": sample.seed, "freq": sample.freq,
-                                     "duration": sample.duration, "world": sample.world},
-           "commands": {"defaults": ev_def["command"], "robust": ev_rob["command"]}, "controllers": {}}
-    for c in names:
-        r = res["controllers"][c]
-        ok = lambda m: np.nan_to_num(np.asarray(m, float), nan=math.inf) <= boxmod.PASS_THRESHOLD
-        a_switch, rate_map = best_switch(a_map, ok(r["default"]), ok(r["robust"]))
-        sel = np.asarray(tab["controller"]) == c
-        a = np.asarray(tab["membrane.a_hc"], float)[sel]
-        p_def, p_rob = boxmod.pass_mask(ev_def["table"], c), boxmod.pass_mask(ev_rob["table"], c)
-        lam = np.asarray(tab["membrane.lam"], float)[sel]
-        nu = np.asarray(tab["membrane.nu"], float)[sel]
+        a_c, _, _, lo_c = got[("choose", "low")]["by_controller"][c]
+        hi_c = got[("choose", "high")]["by_controller"][c][3]
+        a_switch, rate_choose = best_switch(a_c, lo_c, hi_c)
+        a, lam, nu, lo = got[("sample", "low")]["by_controller"][c]
+        hi = got[("sample", "high")]["by_controller"][c][3]
         gamma = 1.5 * a * lam
-        r_rob = radii_on(c, robust[c], lam, gamma, nu)
-        radius = schedule_mask(a, radii_on(c, "default", lam, gamma, nu), r_rob, a_switch)
+        as_file = lambda f: "default" if f == "defaults" else f
+        r_hi = radii_on(c, as_file(high[c]), lam, gamma, nu)
+        radius = schedule_mask(a, radii_on(c, as_file(low[c]), lam, gamma, nu), r_hi, a_switch)
         out["controllers"][c] = {
-            "low": "defaults", "high": robust[c], "a_switch": a_switch,
-            "map": {"robust": float(np.mean(ok(r["robust"]))), "schedule": rate_map,
-                    "oracle": float(np.mean(ok(r["oracle"])))},
-            "sample": {"defaults": float(p_def.mean()), "robust": float(p_rob.mean()),
-                       "schedule": float(np.mean(schedule_mask(a, p_def, p_rob, a_switch))),
-                       "share_low": float(np.mean(a <= a_switch))},
-            "unstable_share": {"robust": float(np.mean(r_rob > 1.0)), "schedule": float(np.mean(radius > 1.0))},
+            "low": low[c], "high": high[c], "a_switch": a_switch,
+            "choose": {"low": pct(lo_c), "high": pct(hi_c), "schedule": rate_choose},
+            "sample": {"low": pct(lo), "high": pct(hi), "schedule": pct(schedule_mask(a, lo, hi, a_switch)),
+                       "share_low": pct(a <= a_switch)},
+            "unstable_share": {"high": pct(r_hi > 1.0), "schedule": pct(radius > 1.0)},
         }
     return out
 
 
 def markdown(out: dict, argv: Sequence[str] = ()) -> str:
-    s = out["sample"]
+    s, ch = out["sample"], out["choose"]
     L = ["# Two-set schedule on the tissue's damping a_hc", "",
          f"Command: `{' '.join(argv)}`" if argv else "", "",
-         "Schedule: the shipped defaults where a_hc <= a_switch, the robust box set above. a_switch is "
-         f"chosen on the oracle map's points ({out['map']}); the schedule is measured on the box sample "
-         f"({s['n']}-point LHS, seed {s['seed']}, {s['freq']:g} Hz, {s['duration']:g} s, world {s['world']}). "
-         "It uses each tissue's true a_hc, which the controller does not measure; a schedule on an estimate "
-         "would also carry the estimate's errors. It is a measurement, not a set to ship.", "",
-         "| controller | a_switch [s/m] | map: robust / schedule / oracle | sample: defaults / robust / "
-         "schedule | sample share on the defaults | linearised loop unstable: robust / schedule |",
-         "|---|---|---|---|---|---|"]
+         "Schedule: set `low` where a_hc <= a_switch, set `high` above. a_switch is chosen on one box sample "
+         f"({ch['n']}-point LHS, seed {ch['seed']}) and the schedule measured on another ({s['n']}-point LHS, "
+         f"seed {s['seed']}), {s['freq']:g} Hz, {s['duration']:g} s, world {s['world']}. It uses each tissue's "
+         "true a_hc, which the controller does not measure; a schedule on an estimate would also carry the "
+         "estimate's errors. It is a measurement, not a set to ship.", "",
+         "| controller | low / high set | a_switch [s/m] | chosen on: low / high / schedule | measured on: low / high / "
+         "schedule | share on low | linearised loop unstable: high / schedule |",
+         "|---|---|---|---|---|---|---|"]
     pct = lambda v: f"{100 * v:.1f} %"
     for c, r in out["controllers"].items():
-        m, p = r["map"], r["sample"]
-        L.append(f"| {c} | {r['a_switch']:.1f} | {pct(m['robust'])} / {pct(m['schedule'])} / {pct(m['oracle'])} | "
-                 f"{pct(p['defaults'])} / {pct(p['robust'])} / **{pct(p['schedule'])}** | {pct(p['share_low'])} | "
-                 f"{pct(r['unstable_share']['robust'])} / {pct(r['unstable_share']['schedule'])} |")
-    L += ["", f"Defaults sweep: `{out['commands']['defaults']}`", "", f"Robust-set sweep: `{out['commands']['robust']}`"]
+        m, p = r["choose"], r["sample"]
+        L.append(f"| {c} | {r['low']} / {r['high']} | {r['a_switch']:.1f} | {pct(m['low'])} / {pct(m['high'])} / "
+                 f"{pct(m['schedule'])} | {pct(p['low'])} / {pct(p['high'])} / **{pct(p['schedule'])}** | "
+                 f"{pct(p['share_low'])} | {pct(r['unstable_share']['high'])} / {pct(r['unstable_share']['schedule'])} |")
+    L += [""] + [f"Sweep ({k.replace('_', ', ')}): `{v}`" for k, v in out["commands"].items()]
     return "\n".join(L) + "\n"
+
+
+def _sets(items: Sequence[str], flag: str) -> dict:
+    out = {}
+    for it in items:
+        c, sep, f = it.partition("=")
+        if not sep or not c or not f:
+            raise ParameterError(f"schedule: {flag} {it!r}; allowed: CONTROLLER=FILE or CONTROLLER=defaults")
+        out[c] = f
+    return out
 
 
 def main(argv=None) -> int:
@@ -145,27 +181,41 @@ def _main(argv) -> int:
     import sys
 
     ap = argparse.ArgumentParser(prog="python -m tuning.tissue.schedule", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--map", default=DEFAULT_MAP, help=f"folder of a jaxforce map run (default {DEFAULT_MAP})")
-    ap.add_argument("--controllers", default=None, help="comma-separated (default: every controller of the map)")
-    ap.add_argument("--lhs", type=int, default=2048, help="points of the box sample (default 2048)")
-    ap.add_argument("--seed", type=int, default=2026, help="sampler and noise seed of the box sample (default 2026)")
-    ap.add_argument("--freq", type=float, default=0.5, help="reference frequency, Hz (default 0.5)")
+    ap.add_argument("--controllers", default=",".join(CONTROLLERS), help="comma-separated (default: all four)")
+    ap.add_argument("--low", action="append", default=[], metavar="CONTROLLER=FILE",
+                    help="set below the switch (repeatable; default: defaults)")
+    ap.add_argument("--high", action="append", default=[], metavar="CONTROLLER=FILE",
+                    help="set above the switch (repeatable; default: the robust box set, best_params.json)")
+    ap.add_argument("--choose-lhs", type=int, default=CHOOSE.n, help=f"points of the sample the switch is chosen on "
+                    f"(default {CHOOSE.n}: the oracle map's)")
+    ap.add_argument("--choose-seed", type=int, default=CHOOSE.seed, help=f"its seed (default {CHOOSE.seed})")
+    ap.add_argument("--lhs", type=int, default=2048, help="points of the sample the schedule is measured on (default 2048)")
+    ap.add_argument("--seed", type=int, default=2026, help="its sampler and noise seed (default 2026)")
+    ap.add_argument("--freq", type=float, default=0.5, help="reference frequency of both samples, Hz (default 0.5)")
     ap.add_argument("--out", default=DEFAULT_OUT, help=f"folder for schedule.json/.md (default {DEFAULT_OUT})")
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
     a = ap.parse_args(argv)
+    names = [c for c in a.controllers.split(",") if c]
+    low, high = _sets(a.low, "--low"), _sets(a.high, "--high")
+    d_low, d_high = default_sets([c for c in names if c in CONTROLLERS])
+    check_sets(names, {**d_low, **low}, {**d_high, **high})
+    choose = boxmod.BoxSample(n=a.choose_lhs, seed=a.choose_seed, freq=a.freq)
     sample = boxmod.BoxSample(n=a.lhs, seed=a.seed, freq=a.freq)
-    sample.check()  # bad input exits 2 before anything compiles
-    ctrls = a.controllers.split(",") if a.controllers else None
+    choose.check(), sample.check()  # bad input exits 2 before anything compiles
+    if (choose.n, choose.seed) == (sample.n, sample.seed):
+        raise ParameterError(f"schedule: --choose-lhs/--choose-seed = {choose.n}/{choose.seed} is the measured sample "
+                             "itself; allowed: another sample (a switch chosen on its own points is measured in-sample)")
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    out = run(a.map, ctrls, sample, progress=not a.quiet)
+    out = run(names, low, high, choose, sample, progress=not a.quiet)
     from jaxforce.io import atomic_write_text, ensure_writable_dir, manifest, write_json
 
     argv_ = ["python -m tuning.tissue.schedule", *(sys.argv[1:] if argv is None else argv)]
     d = ensure_writable_dir(a.out)
-    write_json(d / "schedule.json", {**out, "manifest": manifest({"map": a.map, "sample": out["sample"]}, a.seed,
-                                                                  argv=argv_)})
+    write_json(d / "schedule.json", {**out, "manifest": manifest({"sets": {"low": low, "high": high},
+                                                                  "choose": out["choose"], "sample": out["sample"]},
+                                                                 a.seed, argv=argv_)})
     md = markdown(out, argv_)
     atomic_write_text(d / "schedule.md", md)
     print(md)
