@@ -328,7 +328,7 @@ class OptimizerConfig:
         if self.estimator not in DETERMINISTIC and self.sigma_start <= 0:
             raise ParameterError(f"optimizer.smoothing_start = {self.sigma_start!r} must be > 0 for estimator "
                                  f"{self.estimator!r} (the std of its Gaussian offsets in z)")
-        if self.estimator in ("alpha_order", "zero_order") and self.sigma_end <= 0:
+        if self.estimator in ZERO_ORDER and self.sigma_end <= 0:
             raise ParameterError(f"optimizer.smoothing_end = {self.sigma_end!r} must be > 0 for estimator "
                                  f"{self.estimator!r} (its zero-order term divides by the std)")
         _check_pos(w, "alpha_conf", self.alpha_conf)
@@ -375,6 +375,7 @@ class OptimizerConfig:
 
 ESTIMATORS = ("pathwise", "smoothing", "alpha_order", "zero_order", "trimmed", "windowed")
 DETERMINISTIC = ("pathwise", "windowed")  # no Gaussian offsets unless smoothing_start/end are set
+ZERO_ORDER = ("alpha_order", "zero_order")  # built (in part) from value differences at offsets, not derivatives
 MAX_WINDOWS = 10_000
 
 

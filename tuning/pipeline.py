@@ -26,7 +26,7 @@ from . import certify as cert
 from . import gradcheck, report
 from .baseline import run_baseline
 from .bench import FORWARD_MODE, reverse_mode
-from .config import TuneConfig, build_reparam, count_scalars, start_params, uses_forward_mode
+from .config import ZERO_ORDER, TuneConfig, build_reparam, count_scalars, start_params, uses_forward_mode
 from .objective import Objective, build_scenarios, make_objective
 from .optimize import Tuner, fingerprint, load_checkpoint, run_record, save_checkpoint
 from .shipped import locate
@@ -114,7 +114,7 @@ def gradient_spikes(history: list, estimator: str) -> dict | None:
     start. Returns ``{"steps", "spikes", "ratio_max", "hint"}`` (``hint``: a sentence when at least
     ``SPIKE_SHARE`` of the steps spiked, else ``None``), or ``None`` for the zero-order and blended
     estimators (their estimates are not pathwise derivatives) and for runs without finite values."""
-    if estimator in ("zero_order", "alpha_order"):
+    if estimator in ZERO_ORDER:
         return None
     rows = [(r.get("grad_norm_total"), r.get("loss")) for r in history]
     rows = [(g, L) for g, L in rows if g is not None and L is not None and math.isfinite(g) and math.isfinite(L)]

@@ -33,8 +33,8 @@ from jaxforce import ParameterError
 
 from . import box as boxmod
 from . import oracle
+from .mapping import CONTROLLERS
 
-CONTROLLERS = ("proposed", "wo_smc", "pid_dob", "mfitsmc")
 DEFAULT_OUT = "tuning/results/tissue_box/schedule"
 CHOOSE = boxmod.BoxSample(n=1024, seed=4242)
 """Where the switch is chosen: the oracle map's points (``jaxforce map --lhs 1024``, its default seed)."""
@@ -108,11 +108,14 @@ def run(controllers: Sequence[str] = CONTROLLERS, low: dict | None = None, high:
     from .stable_share import radii_on
 
     names = list(controllers)
-    d_low, d_high = default_sets(names)
+    d_low, d_high = default_sets([c for c in names if c in CONTROLLERS])  # an unknown name: check_sets says so
     low, high = {**d_low, **(low or {})}, {**d_high, **(high or {})}
     check_sets(names, low, high)
     sample = sample or boxmod.BoxSample()
     choose.check(), sample.check()
+    if (choose.n, choose.seed) == (sample.n, sample.seed):
+        raise ParameterError(f"schedule: --choose-lhs/--choose-seed = {choose.n}/{choose.seed} is the measured sample "
+                             "itself; allowed: another sample (a switch chosen on its own points is measured in-sample)")
     got = {(which, side): _passes(smp, sets, names, progress)
            for which, smp in (("choose", choose), ("sample", sample)) for side, sets in (("low", low), ("high", high))}
     pct = lambda m: float(np.mean(m))
@@ -162,10 +165,12 @@ def markdown(out: dict, argv: Sequence[str] = ()) -> str:
 
 
 def _sets(items: Sequence[str], flag: str) -> dict:
+    from jaxforce.io import split_params_spec
+
     out = {}
     for it in items:
-        c, sep, f = it.partition("=")
-        if not sep or not c or not f:
+        c, f = split_params_spec(it)
+        if not c or not f:
             raise ParameterError(f"schedule: {flag} {it!r}; allowed: CONTROLLER=FILE or CONTROLLER=defaults")
         out[c] = f
     return out
@@ -197,14 +202,9 @@ def _main(argv) -> int:
     a = ap.parse_args(argv)
     names = [c for c in a.controllers.split(",") if c]
     low, high = _sets(a.low, "--low"), _sets(a.high, "--high")
-    d_low, d_high = default_sets([c for c in names if c in CONTROLLERS])
-    check_sets(names, {**d_low, **low}, {**d_high, **high})
     choose = boxmod.BoxSample(n=a.choose_lhs, seed=a.choose_seed, freq=a.freq)
     sample = boxmod.BoxSample(n=a.lhs, seed=a.seed, freq=a.freq)
-    choose.check(), sample.check()  # bad input exits 2 before anything compiles
-    if (choose.n, choose.seed) == (sample.n, sample.seed):
-        raise ParameterError(f"schedule: --choose-lhs/--choose-seed = {choose.n}/{choose.seed} is the measured sample "
-                             "itself; allowed: another sample (a switch chosen on its own points is measured in-sample)")
+    # run() checks every input (controllers, sets, both samples) before anything compiles: bad input exits 2
     import jax
 
     jax.config.update("jax_enable_x64", True)
