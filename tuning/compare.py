@@ -35,12 +35,14 @@ import sys
 import time
 from pathlib import Path
 
+from .config import ESTIMATORS
+
 PROBLEMS = {"paper": "tuning/configs/compare/paper.toml", "robust": "tuning/configs/compare/robust.toml",
             "highdim": "tuning/configs/compare/highdim.toml",
             # not run by default: the robust problem on other tissue and noise (a check of its settings)
             "robust_other": "tuning/configs/compare/robust_other.toml"}
 DEFAULT_PROBLEMS = ("paper", "robust", "highdim")
-GRADIENT_METHODS = ("pathwise", "smoothing", "alpha_order", "zero_order", "trimmed", "windowed")
+GRADIENT_METHODS = ESTIMATORS
 METHODS = GRADIENT_METHODS + ("cmaes",)
 # Samples per scenario and step of each sampling estimator (zero_order / alpha_order: antithetic pairs).
 SAMPLES = {"smoothing": 4, "trimmed": 4, "alpha_order": 2, "zero_order": 2}
