@@ -26,6 +26,10 @@ def test_box_is_the_spec_box_with_the_issue_spacing():
     s = box.BoxSample()
     assert "--range membrane.a_hc=5:100 " in s.command(["proposed"], {})
     assert "--lhs 2048" in s.command(["proposed"], {})
+    assert "--offset" not in s.command(["proposed"], {})  # the paper's reference
+    pre = box.BoxSample(offset=0.0025)
+    assert " --offset 0.0025 " in pre.command(["proposed"], {})
+    assert box.sweep_config(pre, ["proposed"]).offset == 0.0025
 
 
 @pytest.mark.parametrize("ranges, field", [
@@ -40,7 +44,9 @@ def test_box_ranges_outside_the_spec_are_refused(ranges, field):
 
 
 @pytest.mark.parametrize("kw, field", [({"n": 0}, "n = 0"), ({"seed": -1}, "seed = -1"),
-                                       ({"freq": 0.0}, "freq = 0.0"), ({"world": "moon"}, "world = 'moon'")])
+                                       ({"freq": 0.0}, "freq = 0.0"), ({"world": "moon"}, "world = 'moon'"),
+                                       ({"offset": -0.001}, r"offset = -0.001 N; allowed: a preload in \[0, 0.02\)"),
+                                       ({"offset": 0.02}, "offset = 0.02 N")])
 def test_box_sample_bad_input(kw, field):
     with pytest.raises(ParameterError, match=field):
         box.BoxSample(**kw).check()
@@ -49,6 +55,8 @@ def test_box_sample_bad_input(kw, field):
 def test_cli_bad_input_exit_2_one_line(tmp_path):
     assert_module_refuses("tuning.tissue.cli", ["--grid", "0x4", "--out", tmp_path / "never"],
                           ["n_lam = 0", "[1, 4096]"], tmp_path / "never")
+    assert_module_refuses("tuning.tissue.box_cli", ["--preload", "0.05", "--out", tmp_path / "never"],
+                          ["offset = 0.05 N", "[0, 0.02)"], tmp_path / "never")
 
 
 def test_plan_chunks_shrinks_or_refuses():
@@ -229,3 +237,20 @@ def test_schedule_switch_is_the_best_threshold_on_a_toy_box():
 ])
 def test_schedule_cli_bad_input_exit_2_one_line(args, words, tmp_path):
     assert_module_refuses("tuning.tissue.schedule", [*args, "--out", tmp_path / "never"], words, tmp_path / "never")
+
+
+def test_a_preloaded_box_sample_runs_the_offset_and_is_not_judged_against_the_target():
+    s0 = box.BoxSample(n=2, seed=11, duration=SHORT)
+    pre = box.BoxSample(n=2, seed=11, duration=SHORT, offset=0.0025)
+    q = lambda s: box.evaluate(s, {}, ["pid_dob"])["table"]["rmse"]
+    assert not np.allclose(q(pre), q(s0))  # the sweep ran the preloaded reference
+    from tuning.tissue.summary import to_markdown
+
+    r = {"controllers": {"pid_dob": {"pass_rate": 1.0, "maxae_mN_quantiles_of_ok": {"p50": 1.0, "p90": 2.0},
+                                     "status": {}}}, "command": pre.command(["pid_dob"], {})}
+    s = {"criterion": "c", "sample": dataclasses.asdict(pre), "results": {"0.5Hz": {"robust": r, "cmaes": r}}}
+    md = to_markdown(s)
+    assert "preload 2.5 mN" in md and "--offset 0.0025" in md
+    assert "target 90 %: not judged" in md and "met" not in md.split("## Targets")[1].replace("not judged", "")
+    s["sample"] = dataclasses.asdict(s0)
+    assert "target 90 %: met" in to_markdown(s)

@@ -61,6 +61,9 @@ class BoxSample:
       duration: simulated time per run, s.
       world: world preset.
       ranges: ``{path: (lo, hi, log)}`` (default: the whole box, :func:`tissue_box`).
+      offset: reference offset (preload) ``F_pre``, N (the paper's reference: 0). Lifts the
+        reference's troughs off the tissue surface (docs/tissue-box.md, "Where the shipped sets
+        fail"). In ``[0, PASS_THRESHOLD)``: a run starts at ``F = 0``, so its first error is ``F_pre``.
     """
 
     n: int = 2048
@@ -69,6 +72,7 @@ class BoxSample:
     duration: float = 5.0
     world: str = "default"
     ranges: tuple = ()
+    offset: float = 0.0
 
     def box(self) -> dict[str, tuple[float, float, bool]]:
         return dict(self.ranges) if self.ranges else tissue_box()
@@ -79,6 +83,10 @@ class BoxSample:
         for name, v, lo, hi in (("freq", self.freq, 0.0, 100.0), ("duration", self.duration, 0.0, 600.0)):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo < v <= hi:
                 raise ParameterError(f"tissue box: {name} = {v!r}; allowed: a number in ({lo:g}, {hi:g}]")
+        v = self.offset
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v < PASS_THRESHOLD:
+            raise ParameterError(f"tissue box: offset = {v!r} N; allowed: a preload in [0, {PASS_THRESHOLD:g}) N "
+                                 "(a run starts at F = 0, so its first error is the preload)")
         if self.world not in jaxforce.WORLD_PRESETS:
             raise ParameterError(f"tissue box: world = {self.world!r}; allowed: {sorted(jaxforce.WORLD_PRESETS)}")
         check_ranges(self.box())
@@ -88,7 +96,8 @@ class BoxSample:
         rng = " ".join(f"--range {k}={lo:g}:{hi:g}{':log' if log else ''}" for k, (lo, hi, log) in self.box().items())
         ctl = " ".join(f"--controller {c}" for c in controllers)
         prm = " ".join(f"--params {c}={f}" for c, f in params_files.items())
-        return (f"jaxforce sweep --lhs {self.n} {rng} --duration {self.duration:g} --freq {self.freq:g} "
+        off = f"--offset {self.offset:g} " if self.offset else ""
+        return (f"jaxforce sweep --lhs {self.n} {rng} --duration {self.duration:g} --freq {self.freq:g} {off}"
                 f"--world {self.world} --seed {self.seed} {ctl} {prm}").strip()
 
 
@@ -99,6 +108,7 @@ def sweep_config(sample: BoxSample, controllers: Sequence[str], params_files: di
     ranges = tuple(jaxforce.Range(k, lo, hi, log) for k, (lo, hi, log) in sample.box().items())
     return jaxforce.SweepConfig(controllers=tuple(controllers), params_files=tuple((params_files or {}).items()),
                                 world=sample.world, freq=float(sample.freq), duration=float(sample.duration),
+                                offset=float(sample.offset),
                                 sampler="lhs", n_samples=int(sample.n), ranges=ranges, seed=int(sample.seed),
                                 threshold=PASS_THRESHOLD, heatmap=("membrane.lam", "membrane.a_hc"), **extra)
 

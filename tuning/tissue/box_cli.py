@@ -22,6 +22,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="reference frequency, Hz (repeat; default 0.5 and 1)")
     p.add_argument("--duration", type=float, default=5.0, help="simulated time per run, s (default 5)")
     p.add_argument("--world", default="default", help="world preset (default: default)")
+    p.add_argument("--offset", "--preload", type=float, default=0.0, dest="offset", metavar="F_PRE",
+                   help="reference offset (preload), N, in [0, 0.02) (default 0, the paper's reference; "
+                        "docs/tissue-box.md: the misses sit at its 0 N troughs)")
     p.add_argument("--controller", action="append", dest="controllers", default=None,
                    help="controller (repeat; default all four)")
     p.add_argument("--out", default="tuning/results/tissue_box", help="output folder")
@@ -40,7 +43,7 @@ def run(args) -> int:
     from . import summary
     from .box import BoxSample
 
-    sample = BoxSample(n=args.n, seed=args.seed, duration=args.duration, world=args.world)
+    sample = BoxSample(n=args.n, seed=args.seed, duration=args.duration, world=args.world, offset=args.offset)
     s = summary.box_summary(sample, tuple(args.freqs or (0.5, 1.0)), tuple(args.controllers or summary.CONTROLLERS),
                             progress=not args.quiet, sweeps_dir=args.sweeps)
     argv = getattr(args, "argv", ["python -m tuning.tissue.box_cli", *sys.argv[1:]])

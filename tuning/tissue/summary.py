@@ -117,8 +117,9 @@ def to_markdown(s: dict, argv: Sequence[str] = (), oracle: dict | None = None) -
     from jaxforce.simulate import STATUS_NAMES
 
     smp = s["sample"]
+    pre = f", preload {1e3 * smp['offset']:g} mN" if smp.get("offset") else ""
     lines = [f"# Tissue-box pass rates ({smp['n']}-point LHS, seed {smp['seed']}, {smp['duration']:g} s, "
-             f"world {smp['world']})", "", f"Criterion: {s['criterion']}.", "",
+             f"world {smp['world']}{pre})", "", f"Criterion: {s['criterion']}.", "",
              "Sets: `default` the shipped defaults; `start` the box config's warm start (`start_params`); "
              "`robust` its run's `best_params.json` (the certified recommendation); `cmaes` its "
              "`baseline_params.json` (pycma); `nominal` the nominal-world tuned sets "
@@ -141,9 +142,11 @@ def to_markdown(s: dict, argv: Sequence[str] = (), oracle: dict | None = None) -
     for c in (hz or {}).get("robust", {}).get("controllers", {}):
         rate = hz["robust"]["controllers"][c]["pass_rate"]
         cm = hz["cmaes"]["controllers"][c]["pass_rate"]
+        verdict = ("not judged: the target is set on the paper's reference, preload 0" if smp.get("offset")
+                   else ("met" if rate >= TARGET else "NOT met"))
         txt = (f"- {c}: box pass rate of the robust set {100 * rate:.1f} % (target {100 * TARGET:.0f} %: "
-               f"{'met' if rate >= TARGET else 'NOT met'}); CMA-ES set {100 * cm:.1f} %")
-        if oracle and c in oracle:
+               f"{verdict}); CMA-ES set {100 * cm:.1f} %")
+        if oracle and c in oracle and not smp.get("offset"):  # the map is of the paper's reference
             o = oracle[c]
             share = o["robust"] / o["oracle"] if o["oracle"] > 0 else math.nan
             txt += (f"; on the oracle map ({o['n_points']} LHS points, robust set = {o['robust_set']}) "
