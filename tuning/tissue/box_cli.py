@@ -27,7 +27,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "docs/tissue-box.md: the misses sit at its 0 N troughs)")
     p.add_argument("--controller", action="append", dest="controllers", default=None,
                    help="controller (repeat; default all four)")
-    p.add_argument("--out", default="tuning/results/tissue_box", help="output folder")
+    p.add_argument("--out", default=None, help="output folder (default tuning/results/tissue_box, the headline; "
+                   "with a preload runs/box-preload, so the headline's summary is not replaced)")
     p.add_argument("--sweeps", default=None, metavar="DIR",
                    help="keep each sweep's chunks in DIR/<freq>_<set>/ (a rerun reuses them; default: memory only)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -47,7 +48,8 @@ def run(args) -> int:
     s = summary.box_summary(sample, tuple(args.freqs or (0.5, 1.0)), tuple(args.controllers or summary.CONTROLLERS),
                             progress=not args.quiet, sweeps_dir=args.sweeps)
     argv = getattr(args, "argv", ["python -m tuning.tissue.box_cli", *sys.argv[1:]])
-    for p in summary.write(s, args.out, argv):
+    out = args.out or ("runs/box-preload" if args.offset else "tuning/results/tissue_box")
+    for p in summary.write(s, out, argv):
         print(f"wrote {p}")
     return 0
 
