@@ -65,7 +65,7 @@ class Membranes(NamedTuple):
 def sample_membranes(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(lam, gamma, nu)``, each ``(n,)``: ``n`` membranes drawn from :data:`jaxforce.world.TISSUE_BOX`
     (nu U[1.2, 1.9], lambda log-U[5e3, 1e5] N/m^nu, a_hc U[5, 100] s/m, gamma = 1.5 a_hc lambda)."""
-    from jaxforce.world import TISSUE_BOX
+    from jaxforce.world import TISSUE_BOX, gamma_from_a_hc
 
     rng = np.random.default_rng(np.random.SeedSequence([seed, 7919]))
 
@@ -74,7 +74,7 @@ def sample_membranes(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndar
         return np.exp(rng.uniform(np.log(lo), np.log(hi), n)) if log else rng.uniform(lo, hi, n)
 
     nu, lam, a_hc = draw("membrane.nu"), draw("membrane.lam"), draw("membrane.a_hc")
-    return lam, 1.5 * a_hc * lam, nu
+    return lam, gamma_from_a_hc(a_hc, lam), nu
 
 
 def membranes_of(sc: ScenarioConfig) -> Membranes:

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..paths import get_path, leaf_paths, resolve_path, set_paths
 from ..validation import ParameterError, _fmt, check_range
+from ..world.contact import gamma_from_a_hc
 
 #: Documented shorthand -> path prefix (docs/sweeps.md, "Parameters").
 ALIASES = {
@@ -177,7 +178,7 @@ def apply_point(targets: Sequence[Target], row: Any, world: Any, params: Any, re
     for name in (n for n in DERIVED if n in derived):
         v, mem, fr = derived[name], world.membrane, world.plant.friction
         if name == "membrane.a_hc":
-            world = set_paths(world, {"membrane.gamma": 1.5 * v * mem.lam})
+            world = set_paths(world, {"membrane.gamma": gamma_from_a_hc(v, mem.lam)})
         elif name == "membrane.thickness":
             world = set_paths(world, {"membrane.lam": v * mem.lam, "membrane.gamma": v * mem.gamma})
         elif name == "plant.friction.level":

@@ -97,6 +97,12 @@ MEMBRANES: dict[str, Membrane] = {
 }
 
 
+def gamma_from_a_hc(a_hc, lam):
+    """The damping coefficient ``gamma = 1.5 a_hc lam``, N s/m^(nu+1), of Hunt-Crossley damping factor
+    ``a_hc`` s/m and stiffness ``lam`` N/m^nu (docs/model.md, the tissue box); numbers or arrays."""
+    return 1.5 * a_hc * lam
+
+
 def membrane(name: str = "single_layer") -> Membrane:
     """A membrane preset: ``single_layer`` (default) or ``two_layer`` (double thickness)."""
     try:

@@ -20,6 +20,7 @@ from typing import Sequence
 import numpy as np
 
 from jaxforce import ParameterError
+from jaxforce.world import gamma_from_a_hc
 
 from ..shipped import locate
 from .box import PASS_THRESHOLD
@@ -259,4 +260,4 @@ def membranes_of_design(names: Sequence[str], values: np.ndarray, nu_default: fl
         raise ParameterError(f"tissue map: the design needs axes {sorted(missing)}; it has {list(names)}")
     lam, a = col["membrane.lam"], col["membrane.a_hc"]
     nu = col.get("membrane.nu", np.full(len(lam), nu_default))
-    return np.stack([lam, 1.5 * a * lam, nu], axis=1)
+    return np.stack([lam, gamma_from_a_hc(a, lam), nu], axis=1)

@@ -30,6 +30,7 @@ from typing import Sequence
 import numpy as np
 
 from jaxforce import ParameterError
+from jaxforce.world import gamma_from_a_hc
 
 from . import box as boxmod
 from . import oracle
@@ -128,7 +129,7 @@ def run(controllers: Sequence[str] = CONTROLLERS, low: dict | None = None, high:
         a_switch, rate_choose = best_switch(a_c, lo_c, hi_c)
         a, lam, nu, lo = got[("sample", "low")]["by_controller"][c]
         hi = got[("sample", "high")]["by_controller"][c][3]
-        gamma = 1.5 * a * lam
+        gamma = gamma_from_a_hc(a, lam)
         as_file = lambda f: "default" if f == "defaults" else f
         r_hi = radii_on(c, as_file(high[c]), lam, gamma, nu)
         radius = schedule_mask(a, radii_on(c, as_file(low[c]), lam, gamma, nu), r_hi, a_switch)
