@@ -47,9 +47,10 @@ def test_shared_arguments_and_gradients():
 
     lam = jnp.linspace(1e4, 4e4, 6)
     f = lambda mu, group: jnp.sum(vmap_runs(loss, (None, 0), group=group)(mu, lam))
-    g_plain = jax.grad(lambda mu: jnp.sum(jax.vmap(loss, (None, 0))(mu, lam)))(10.0)
+    # jitted: one compile per gradient program (eager differentiation dispatches the scan op by op, ~1.6x the time)
+    g_plain = jax.jit(jax.grad(lambda mu: jnp.sum(jax.vmap(loss, (None, 0))(mu, lam))))(10.0)
     for group in (0, 4):
-        np.testing.assert_allclose(jax.grad(f)(10.0, group), g_plain, rtol=1e-12)
+        np.testing.assert_allclose(jax.jit(jax.grad(f), static_argnums=1)(10.0, group), g_plain, rtol=1e-12)
 
 
 def test_sharded_runner_equals_vmap_and_group_size_follows_the_devices():

@@ -107,7 +107,7 @@ def test_gradients_match_central_finite_differences():
     w = jf.world("ideal")
     tree = (p, jax.tree_util.tree_map(lambda a: jnp.asarray(a, float), w.membrane))
     loss = jax.jit(lambda t: _loss(t[0], w.replace(membrane=t[1])))
-    grads = jax.grad(lambda t: _loss(t[0], w.replace(membrane=t[1])))(tree)
+    grads = jax.jit(jax.grad(lambda t: _loss(t[0], w.replace(membrane=t[1]))))(tree)
     leaves, treedef = jax.tree_util.tree_flatten(tree)
     for name, get, eps in FD_CASES:
         g = float(get(grads))
@@ -128,8 +128,8 @@ def test_gradients_finite_in_default_world_with_checkpoint():
                         options=jf.SimOptions(record=False, checkpoint=checkpoint))
         return jf.metrics(r).rmse
 
-    g1 = jax.grad(f)(10.0, True)
-    g2 = jax.grad(f)(10.0, False)
+    g1 = jax.jit(jax.grad(f), static_argnums=1)(10.0, True)
+    g2 = jax.jit(jax.grad(f), static_argnums=1)(10.0, False)
     assert np.isfinite(float(g1)) and float(g1) != 0.0
     np.testing.assert_allclose(g1, g2, rtol=1e-9)
 

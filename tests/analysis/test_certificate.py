@@ -35,7 +35,7 @@ def test_radius_detects_instability_and_grad_matches_central_differences():
         return loop_radius(CTRL, p, W0.replace(membrane=W0.membrane.replace(lam=lam)), 0.1, settle=settle)
 
     t0 = (jnp.asarray(10.0), jnp.asarray(1000.0), jnp.asarray(2e4))
-    g = jax.grad(f)(t0)
+    g = jax.jit(jax.grad(f))(t0)  # jitted: one compile (eager differentiation of the loop map is slower)
     fj = jax.jit(f)
     for i, h in enumerate((1e-4, 1e-2, 1.0)):
         plus = tuple(a + h if j == i else a for j, a in enumerate(t0))
@@ -85,18 +85,19 @@ def test_equilibrium_solve_where_the_settle_loses_contact(name):
 def test_radius_at_the_equilibrium_has_the_implicit_derivative():
     """grad of the Newton-solved radius (gains, and the stiffness, which moves the equilibrium) equals
     central differences, on a stable and on an unstable loop."""
-    for world, mu0 in ((W0, 10.0), (STIFF, 10.0)):
-        def f(t, world=world):
-            mu, lam = t
-            p = P0.replace(gains=P0.gains.replace(mu=mu))
-            return loop_radius(CTRL, p, world.replace(membrane=world.membrane.replace(lam=lam)), 0.1)
+    def f(t, world):
+        mu, lam = t
+        p = P0.replace(gains=P0.gains.replace(mu=mu))
+        return loop_radius(CTRL, p, world.replace(membrane=world.membrane.replace(lam=lam)), 0.1)
 
+    # the world is an argument, so both worlds share one compiled value and one compiled gradient
+    fj, gj = jax.jit(f), jax.jit(jax.grad(f))
+    for world, mu0 in ((W0, 10.0), (STIFF, 10.0)):
         t0 = (jnp.asarray(mu0), jnp.asarray(float(world.membrane.lam)))
-        g = jax.grad(f)(t0)
-        fj = jax.jit(f)
+        g = gj(t0, world)
         for i, h in enumerate((1e-4, 1e-2 * float(t0[1]) * 1e-3)):
             plus = tuple(a + h if j == i else a for j, a in enumerate(t0))
             minus = tuple(a - h if j == i else a for j, a in enumerate(t0))
-            fd = float((fj(plus) - fj(minus)) / (2 * h))
+            fd = float((fj(plus, world) - fj(minus, world)) / (2 * h))
             assert np.isfinite(float(g[i])) and float(g[i]) != 0.0
             assert float(g[i]) == pytest.approx(fd, rel=1e-5), (i, float(g[i]), fd)

@@ -49,7 +49,7 @@ def test_barrier_adds_its_value_and_exact_gradient(tiny):
     z = s.reparam.init()
     b = 1e-6
     barrier = lambda z_: on.barrier(on.params_at(z_, b), s.train)
-    val, grad = barrier(z), jax.grad(barrier)(z)
+    val, grad = jax.jit(jax.value_and_grad(barrier))(z)  # one compile for both (eager: two, ~2x the time)
     assert float(val) > 0
     # the certificate linearises the u_F part (eq. 13): the feedback gains move it, the learning and
     # adaptive laws' parameters (frozen in the linearisation) do not
@@ -69,8 +69,8 @@ def test_barrier_adds_its_value_and_exact_gradient(tiny):
     assert rows == (0,)
     once = dataclasses.replace(on, barrier_rows=rows)
     barrier1 = lambda z_: once.barrier(once.params_at(z_, b), s.train)
-    np.testing.assert_allclose(barrier1(z), val, rtol=1e-14)
-    g_once = jax.grad(barrier1)(z)
+    val1, g_once = jax.jit(jax.value_and_grad(barrier1))(z)
+    np.testing.assert_allclose(val1, val, rtol=1e-14)
     for k in z:
         np.testing.assert_allclose(np.asarray(g_once[k]), np.asarray(grad[k]), rtol=1e-12, atol=1e-15)
     # the tuner sets the rows itself when every step's batch is the whole training set
