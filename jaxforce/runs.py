@@ -27,7 +27,7 @@ from .reference import Reference, check_nonzero, describe, paper_duration
 from .simulate import SimOptions, Trajectory, diverged, n_steps_for, simulate
 from .analysis.stability import stability_report
 from .analysis.status import parse_items, thresholds_from
-from .validation import ParameterError, check_int, check_range
+from .validation import ParameterError, check_int
 from .world.presets import check_start, world
 
 
@@ -90,8 +90,7 @@ def build(cfg: SimulateConfig):
     check_int("SimulateConfig", "seeds", cfg.seeds, 1, 10_000)
     check_int("SimulateConfig", "seed", cfg.seed, 0, 2**31 - 1 - cfg.seeds)
     cfg.options()  # the status thresholds
-    for name in ("freq", "peak", "offset", "x0"):
-        check_range("SimulateConfig", name, getattr(cfg, name))
+    # (freq, peak and offset are range-checked by Reference, x0 by check_start: each names its allowed range)
     ctrl = controller(cfg.controller)
     params = ctrl.default_params()
     if cfg.params_file:

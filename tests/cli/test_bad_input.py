@@ -91,7 +91,9 @@ def test_out_of_range_sweep(tmp_path, capsys):
 
 def test_nan_or_inf(tmp_path, capsys, files):
     _, write = files
-    clear_error(capsys, sim(tmp_path, "--freq", "nan"), "freq")
+    # the line names the allowed range itself, not just "finite" (it said "(-inf, inf)" before)
+    assert "allowed range [0, 1000]" in clear_error(capsys, sim(tmp_path, "--freq", "nan"), "freq")
+    assert "allowed range [0, 10]" in clear_error(capsys, sim(tmp_path, "--peak", "inf"), "peak")
     clear_error(capsys, sim(tmp_path, "--x0", "inf"), "x0")
     clear_error(capsys, sim(tmp_path, "--duration", "inf"), "duration")
     p = write("p.json", '{"controller": "proposed", "params": {"smc": {"rho": NaN}}}', raw=True)
