@@ -15,18 +15,32 @@ from experiments import cli, figures, paper, report, runner, stats
 SHORT = dict(seeds=2, duration_scale=0.05)  # 0.5 s at 0.2 Hz, 0.25 s at 0.5 and 1 Hz
 
 
+class _Interrupt(BaseException):
+    """Stands for Ctrl-C or a kill in the middle of a run."""
+
+
 @pytest.fixture(scope="module")
 def short_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("exp")
     cfg = runner.Config(out=out, formats=("png", "svg"), **SHORT)
-    first = runner.run(cfg, "table1", progress=False)  # an "interrupted" run that only finished table1
+
+    def interrupted(sims):
+        raise _Interrupt
+
+    # a run of everything, interrupted while it computes the second part (table1 is on disk by then) ...
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setitem(runner.PART_FUNCS, "table2", interrupted)
+        with pytest.raises(_Interrupt):
+            runner.run(cfg, "all", progress=False)
+    first = sorted(p.name for p in out.iterdir())
+    # ... and run again: it resumes
     second = runner.run(cfg, "all", progress=False)
     return out, first, second
 
 
 def test_resumes_interrupted_run(short_run):
     out, first, second = short_run
-    assert first["parts"] == {"table1": "done"} and first["report"] is None
+    assert "table1.json" in first and "table2.json" not in first and "REPORT.md" not in first, first
     assert second["parts"]["table1"] == "skipped"
     assert all(second["parts"][p] == "done" for p in runner.PARTS if p != "table1")
     assert second["report"] and (out / "REPORT.md").exists()
