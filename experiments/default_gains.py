@@ -12,7 +12,6 @@ over 3 noise seeds. It writes ``default_gains.json`` and ``default_gains.md``.
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import json
 import time
@@ -56,7 +55,8 @@ def _eval(jf, ctrl, make, values, seeds=3, duration=5.0):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    from jaxforce.cli.main import Parser  # usage errors in one line, exit code 2
+    ap = Parser(prog="python -m experiments.default_gains", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="experiments/default_gains_results")
     args = ap.parse_args(argv)
     from jaxforce._xla.flags import apply

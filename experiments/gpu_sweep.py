@@ -13,14 +13,14 @@ A 10^6-point sweep is written chunk by chunk, so an interrupted run resumes
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from pathlib import Path
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    from jaxforce.cli.main import Parser  # usage errors in one line, exit code 2
+    ap = Parser(prog="python -m experiments.gpu_sweep", description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, action="append", default=None, help="points (repeat; default 1e5 and 1e6)")
     ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--chunk-size", type=int, default=65536)

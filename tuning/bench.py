@@ -11,7 +11,6 @@ a shared machine) and the median is reported beside it.
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import time
 
@@ -53,7 +52,8 @@ def main(argv=None) -> int:
 
 
 def _main(argv) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tuning.bench", description=__doc__.splitlines()[0])
+    from jaxforce.cli.main import Parser  # usage errors in one line, exit code 2
+    ap = Parser(prog="python -m tuning.bench", description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="tuning/configs/robust_membranes.toml")
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--dtype", choices=("float32", "float64"), default=None)

@@ -27,7 +27,6 @@ Writes ``compare.json`` (every curve and per-seed value, the configs, seeds, ver
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
 import statistics
@@ -453,7 +452,8 @@ def main(argv=None) -> int:
 
 
 def _main(argv) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tuning.compare", description=__doc__.splitlines()[0])
+    from jaxforce.cli.main import Parser  # usage errors in one line, exit code 2
+    ap = Parser(prog="python -m tuning.compare", description=__doc__.splitlines()[0])
     ap.add_argument("--problems", default=",".join(DEFAULT_PROBLEMS), help=f"comma-separated subset of {list(PROBLEMS)}")
     ap.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated subset of {list(METHODS)}")
     ap.add_argument("--seeds", type=int, default=5, help="number of run seeds (0 .. N-1), >= 1")

@@ -16,7 +16,6 @@ every value.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -70,7 +69,8 @@ def main(argv=None) -> int:
 
 
 def _main(argv) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tuning.probe", description=__doc__.splitlines()[0])
+    from jaxforce.cli.main import Parser  # usage errors in one line, exit code 2
+    ap = Parser(prog="python -m tuning.probe", description=__doc__.splitlines()[0])
     ap.add_argument("--config", required=True)
     ap.add_argument("--steps", type=float, nargs="+", default=[0.25, 0.5], help="z-steps (> 0)")
     ap.add_argument("--out", default=None, help="folder for probe.json / probe.md")

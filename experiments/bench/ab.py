@@ -93,7 +93,8 @@ def _run_in(tree: Path, what: str) -> float:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiments.bench.ab", description=__doc__.splitlines()[0])
+    from jaxforce.cli.main import Parser  # usage errors in one line, exit code 2
+    ap = Parser(prog="python -m experiments.bench.ab", description=__doc__.splitlines()[0])
     ap.add_argument("--baseline", help="git revision of the 'before' tree")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--metrics", default=",".join(METRICS), help=f"comma list of {sorted(METRICS)}")

@@ -227,3 +227,26 @@ def test_distributed_without_a_cluster(tmp_path, capsys, monkeypatch):
     clear_error(capsys, ["sweep", "--distributed", "--duration", "0.05", "--grid", "membrane.nu=1.4,1.5",
                          "--out", str(tmp_path / "s")], "--coordinator HOST:PORT")
     assert not (tmp_path / "s").exists()
+
+
+# Every `python -m` tool parses with jaxforce's Parser: a usage error is one line too (argparse's
+# own printed the whole usage block first).
+MODULE_TOOLS = ["tuning.compare", "tuning.bench", "tuning.probe", "tuning.tissue.schedule",
+                "tuning.tissue.stable_share", "jaxforce.sweep.bench", "experiments.gpu_sweep",
+                "experiments.default_gains", "experiments.bench.ab", "experiments.bench.ablate",
+                "experiments.bench.micro"]
+
+
+@pytest.mark.parametrize("module", MODULE_TOOLS)
+def test_module_tools_give_usage_errors_in_one_line(module, capsys, monkeypatch):
+    import importlib
+    import sys
+
+    main = importlib.import_module(module).main
+    monkeypatch.setattr(sys, "argv", [module, "--no-such-flag"])  # gpu_sweep reads sys.argv itself
+    with pytest.raises(SystemExit) as exc:
+        main()
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"python -m {module}: error: "), err
+    assert "--no-such-flag" in err[0] or "required" in err[0], err

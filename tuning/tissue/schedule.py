@@ -23,7 +23,6 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 from typing import Sequence
 
@@ -186,7 +185,8 @@ def main(argv=None) -> int:
 def _main(argv) -> int:
     import sys
 
-    ap = argparse.ArgumentParser(prog="python -m tuning.tissue.schedule", description=__doc__.split("\n\n")[0])
+    from jaxforce.cli.main import Parser  # usage errors in one line, exit code 2
+    ap = Parser(prog="python -m tuning.tissue.schedule", description=__doc__.split("\n\n")[0])
     ap.add_argument("--controllers", default=",".join(CONTROLLERS), help="comma-separated (default: all four)")
     ap.add_argument("--low", action="append", default=[], metavar="CONTROLLER=FILE",
                     help="set below the switch (repeatable; default: defaults)")

@@ -13,7 +13,6 @@ Writes ``DIR/stable_share.json`` (with the manifest of the run) and prints one l
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -56,7 +55,8 @@ def main(argv=None) -> int:
 
 
 def _main(argv) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tuning.tissue.stable_share", description=__doc__.split("\n\n")[0])
+    from jaxforce.cli.main import Parser  # usage errors in one line, exit code 2
+    ap = Parser(prog="python -m tuning.tissue.stable_share", description=__doc__.split("\n\n")[0])
     ap.add_argument("sets", nargs="+", help="controller=params.json (or controller=default)")
     ap.add_argument("--n", type=int, default=1024, help="box membranes sampled (1..65536)")
     ap.add_argument("--seed", type=int, default=77, help="sampler seed (>= 0)")
