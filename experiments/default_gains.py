@@ -55,7 +55,7 @@ def _eval(jf, ctrl, make, values, seeds=3, duration=5.0):
 
 
 def main(argv=None) -> int:
-    from jaxforce.cli.main import Parser  # usage errors in one line, exit code 2
+    from jaxforce.validation import Parser  # usage errors in one line, exit code 2
     ap = Parser(prog="python -m experiments.default_gains", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="experiments/default_gains_results")
     args = ap.parse_args(argv)

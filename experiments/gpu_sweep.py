@@ -19,7 +19,7 @@ from pathlib import Path
 
 
 def main() -> int:
-    from jaxforce.cli.main import Parser  # usage errors in one line, exit code 2
+    from jaxforce.validation import Parser  # usage errors in one line, exit code 2
     ap = Parser(prog="python -m experiments.gpu_sweep", description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, action="append", default=None, help="points (repeat; default 1e5 and 1e6)")
     ap.add_argument("--duration", type=float, default=5.0)

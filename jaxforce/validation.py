@@ -2,11 +2,13 @@
 
 Checks run when a parameter object is built from concrete numbers. Inside
 ``jit``/``vmap``/``grad`` the leaves are tracers and the checks are skipped:
-they already ran when the user built the concrete object.
+they already ran when the user built the concrete object. :class:`Parser` is
+the command-line side of the same rule: a usage error is one line, exit code 2.
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
 from typing import Any, Iterable
@@ -17,6 +19,14 @@ import numpy as np
 
 class ParameterError(ValueError):
     """A parameter is outside its allowed range, non-finite or unknown."""
+
+
+class Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors are one line (``PROG: error: ...``), exit code 2: the
+    ``jaxforce`` CLI's and every ``python -m`` tool's."""
+
+    def error(self, message: str):  # noqa: D401 - argparse's API
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _concrete(value: Any) -> np.ndarray | None:

@@ -52,7 +52,7 @@ def main(argv=None) -> int:
 
 
 def _main(argv) -> int:
-    from jaxforce.cli.main import Parser  # usage errors in one line, exit code 2
+    from jaxforce.validation import Parser  # usage errors in one line, exit code 2
     ap = Parser(prog="python -m tuning.bench", description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="tuning/configs/robust_membranes.toml")
     ap.add_argument("--repeats", type=int, default=7)

@@ -452,7 +452,7 @@ def main(argv=None) -> int:
 
 
 def _main(argv) -> int:
-    from jaxforce.cli.main import Parser  # usage errors in one line, exit code 2
+    from jaxforce.validation import Parser  # usage errors in one line, exit code 2
     ap = Parser(prog="python -m tuning.compare", description=__doc__.splitlines()[0])
     ap.add_argument("--problems", default=",".join(DEFAULT_PROBLEMS), help=f"comma-separated subset of {list(PROBLEMS)}")
     ap.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated subset of {list(METHODS)}")

@@ -69,7 +69,7 @@ def main(argv=None) -> int:
 
 
 def _main(argv) -> int:
-    from jaxforce.cli.main import Parser  # usage errors in one line, exit code 2
+    from jaxforce.validation import Parser  # usage errors in one line, exit code 2
     ap = Parser(prog="python -m tuning.probe", description=__doc__.splitlines()[0])
     ap.add_argument("--config", required=True)
     ap.add_argument("--steps", type=float, nargs="+", default=[0.25, 0.5], help="z-steps (> 0)")

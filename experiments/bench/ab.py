@@ -93,7 +93,7 @@ def _run_in(tree: Path, what: str) -> float:
 
 
 def main(argv=None) -> int:
-    from jaxforce.cli.main import Parser  # usage errors in one line, exit code 2
+    from jaxforce.validation import Parser  # usage errors in one line, exit code 2
     ap = Parser(prog="python -m experiments.bench.ab", description=__doc__.splitlines()[0])
     ap.add_argument("--baseline", help="git revision of the 'before' tree")
     ap.add_argument("--rounds", type=int, default=3)

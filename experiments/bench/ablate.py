@@ -223,7 +223,7 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["--worker"]:
         return _worker(argv[1])
-    from jaxforce.cli.main import Parser  # usage errors in one line, exit code 2
+    from jaxforce.validation import Parser  # usage errors in one line, exit code 2
     ap = Parser(prog="python -m experiments.bench.ablate", description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=2048, help="runs per batch (default 2048)")
     ap.add_argument("--steps", type=int, default=200, help="control steps per run (default 200)")

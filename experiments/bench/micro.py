@@ -81,7 +81,7 @@ def run(lanes: int, iterations: int, repeats: int) -> dict:
 
 
 def main(argv=None) -> int:
-    from jaxforce.cli.main import Parser  # usage errors in one line, exit code 2
+    from jaxforce.validation import Parser  # usage errors in one line, exit code 2
     ap = Parser(prog="python -m experiments.bench.micro", description=__doc__.splitlines()[0])
     ap.add_argument("--lanes", type=int, default=32, help="array length (default 32: one sweep group)")
     ap.add_argument("--iterations", type=int, default=20000)

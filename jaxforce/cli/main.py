@@ -50,15 +50,9 @@ class PlainHelpFormatter(argparse.RawDescriptionHelpFormatter):
         return plain(super()._expand_help(action))
 
 
-class Parser(argparse.ArgumentParser):
-    """An ``ArgumentParser`` whose usage errors are one line (``jaxforce CMD: error: ...``), exit code 2."""
-
-    def error(self, message: str):  # noqa: D401 - argparse's API
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
 def _parser(wanted: str | None) -> tuple[argparse.ArgumentParser, dict]:
     from .._version import __version__
+    from ..validation import Parser  # usage errors in one line, exit code 2
 
     parser = Parser(prog="jaxforce", description=DESCRIPTION, formatter_class=PlainHelpFormatter,
                     epilog="Exit codes: 0 ok, 1 the result is a failure (e.g. diverged), 2 bad input, "

@@ -188,7 +188,7 @@ HEADER = (
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ..cli.main import Parser  # usage errors in one line, exit code 2
+    from ..validation import Parser  # usage errors in one line, exit code 2
     ap = Parser(prog="python -m jaxforce.sweep.bench", description=__doc__.splitlines()[0])
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--n", type=int, default=4096)

@@ -185,7 +185,7 @@ def main(argv=None) -> int:
 def _main(argv) -> int:
     import sys
 
-    from jaxforce.cli.main import Parser  # usage errors in one line, exit code 2
+    from jaxforce.validation import Parser  # usage errors in one line, exit code 2
     ap = Parser(prog="python -m tuning.tissue.schedule", description=__doc__.split("\n\n")[0])
     ap.add_argument("--controllers", default=",".join(CONTROLLERS), help="comma-separated (default: all four)")
     ap.add_argument("--low", action="append", default=[], metavar="CONTROLLER=FILE",

@@ -55,7 +55,7 @@ def main(argv=None) -> int:
 
 
 def _main(argv) -> int:
-    from jaxforce.cli.main import Parser  # usage errors in one line, exit code 2
+    from jaxforce.validation import Parser  # usage errors in one line, exit code 2
     ap = Parser(prog="python -m tuning.tissue.stable_share", description=__doc__.split("\n\n")[0])
     ap.add_argument("sets", nargs="+", help="controller=params.json (or controller=default)")
     ap.add_argument("--n", type=int, default=1024, help="box membranes sampled (1..65536)")
