@@ -48,7 +48,7 @@ def run(args) -> int:
     s = summary.box_summary(sample, tuple(args.freqs or (0.5, 1.0)), tuple(args.controllers or summary.CONTROLLERS),
                             progress=not args.quiet, sweeps_dir=args.sweeps)
     argv = getattr(args, "argv", ["python -m tuning.tissue.box_cli", *sys.argv[1:]])
-    out = args.out or ("runs/box-preload" if args.offset else "tuning/results/tissue_box")
+    out = args.out or ("runs/box-preload" if args.offset else summary.RESULTS)  # RESULTS: the headline folder
     for p in summary.write(s, out, argv):
         print(f"wrote {p}")
     return 0
