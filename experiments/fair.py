@@ -44,8 +44,10 @@ def comparison(defaults_out: Path, tuned_out: Path, tuned_dir: Path, summary: di
     }
 
 
-def markdown(defaults_out: Path, tuned_out: Path, tuned_dir: Path, summary: dict | None) -> str:
-    """The REPORT.md section ``Defaults and tuned gain sets``."""
+def markdown(defaults_out: Path, tuned_out: Path, tuned_dir: Path, summary: dict | None,
+             shown_above: bool = False) -> str:
+    """The REPORT.md section ``Defaults and tuned gain sets``; with ``shown_above`` its box pass rates
+    point to the same table in an earlier section of the report instead of repeating it."""
     c = comparison(defaults_out, tuned_out, tuned_dir, summary)
     kind = tuned.SETS.get(Path(tuned_dir).resolve().name, f"from {tuned_dir}")
     L = [f"## Defaults and tuned gain sets ({kind})\n",
@@ -73,6 +75,8 @@ def markdown(defaults_out: Path, tuned_out: Path, tuned_dir: Path, summary: dict
     if summary is None:
         L.append(f"`{Path(tuned_dir) / tuned.SUMMARY}` is missing, so no pass rates are shown; it is made by "
                  f"{tuned.PRODUCE_SUMMARY.format(dir=tuned_dir)}.\n")
+    elif shown_above:
+        L.append(f"The table of the section above (the same `{summary['file']}`).\n")
     else:
         cases = list(dict.fromkeys(k for by in summary["pass_rate"].values() for k in by))
         L.append(f"From `{summary['file']}` (share of the box's sampled tissues with MaxAE within the threshold):\n")

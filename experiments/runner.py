@@ -66,6 +66,43 @@ def _remove_old_figures(cfg: Config) -> None:
             p.unlink()
 
 
+PROVENANCE = ("git", "versions", "argv", "xla_flags", "created")
+"""The manifest fields that say what made a part's numbers (:func:`made_by`)."""
+
+
+def made_by() -> dict:
+    """This process's provenance (the :data:`PROVENANCE` fields of :func:`jaxforce.io.manifest`),
+    stored with every part it computes."""
+    man = jf.io.manifest({})
+    return {k: man[k] for k in PROVENANCE}
+
+
+def parts_made_by(cfg: Config, plan: dict) -> dict:
+    """Per part of ``plan``, the provenance of the run that computed the numbers now in ``cfg.out``.
+
+    A part computed by this run, or reused, carries its own (``<part>.json``'s ``made_by``). A reused
+    part written before parts carried one takes it from the previous ``manifest.json`` when that run
+    computed it; else None. So an invocation that reuses every part does not replace the record of
+    the run that made them by its own commit and versions.
+    """
+    try:
+        old = json.loads((cfg.out / "manifest.json").read_text())
+    except (OSError, ValueError):
+        old = {}
+    out = {}
+    for p in plan:
+        try:
+            own = json.loads(part_path(cfg, p).read_text()).get("made_by")
+        except (OSError, ValueError, AttributeError):
+            own = None
+        if own is None:
+            own = (old.get("parts_made_by") or {}).get(p)
+        if own is None and (old.get("parts") or {}).get(p, "skipped") != "skipped":
+            own = {k: old.get(k) for k in PROVENANCE}
+        out[p] = own
+    return out
+
+
 def all_current(cfg: Config) -> bool:
     """Whether every part's files in ``cfg.out`` were made by this config."""
     return all(fpr.state(part_path(cfg, p), fpr.fingerprint(cfg.as_dict(), p)) == "match" for p in PARTS)
@@ -116,13 +153,15 @@ def run(cfg: Config, experiment: str = "all", progress: bool = True, extra_repor
         data["elapsed_s"] = time.perf_counter() - tp
         data["config"] = conf
         data["fingerprint"] = fpr.fingerprint(conf, part)
+        data["made_by"] = made_by()
         report.write_part(cfg.out, part, data)
     elapsed = time.perf_counter() - t0
     result = {"parts": plan, "elapsed_s": elapsed, "cpu_s": time.process_time() - c0, "sim_seconds": sims.sim_seconds,
               "cores": os.cpu_count(), "loadavg_start": load0, "loadavg_end": _loadavg(), "report": None}
     man = jf.io.manifest(conf, seed=None, seeds=list(range(cfg.seeds)), experiment=experiment, parts=plan,
                          fingerprints={p: fpr.fingerprint(conf, p) for p in parts}, elapsed_s=elapsed,
-                         cpu_s=result["cpu_s"], cores=result["cores"], loadavg_start=load0)
+                         cpu_s=result["cpu_s"], cores=result["cores"], loadavg_start=load0,
+                         parts_made_by=parts_made_by(cfg, plan))
     jf.io.write_json(cfg.out / "manifest.json", man)
     if all_current(cfg):
         result["report"] = str(report.write_report(cfg.out, run_info=result, extra=extra_report))
@@ -179,7 +218,12 @@ def run_tuned(cfg: Config, tuned_dirs: Path | str | Sequence[Path | str], experi
         from . import report
 
         sections = {n: fair.markdown(cfg.out, tcfgs[n].out, d, summaries[n]) for n, d in zip(names, dirs)}
-        out["report"] = str(report.write_report(cfg.out, run_info=dict(first), extra="\n".join(sections.values())))
+        # the defaults' report holds every section: a summary file shared by two folders is shown once
+        files = [(summaries[n] or {}).get("file") for n in names]
+        combined = [sections[n] if f is None or f not in files[:i] else
+                    fair.markdown(cfg.out, tcfgs[n].out, d, summaries[n], shown_above=True)
+                    for i, (n, d, f) in enumerate(zip(names, dirs, files))]
+        out["report"] = str(report.write_report(cfg.out, run_info=dict(first), extra="\n".join(combined)))
         for n, t in tcfgs.items():
             out["tuned_reports"][n] = str(report.write_report(t.out, run_info=dict(runs[n]), extra=sections[n]))
         jf.io.write_json(cfg.out / "comparison.json",

@@ -44,6 +44,32 @@ def test_resumes_interrupted_run(short_run):
     assert second["parts"]["table1"] == "skipped"
     assert all(second["parts"][p] == "done" for p in runner.PARTS if p != "table1")
     assert second["report"] and (out / "REPORT.md").exists()
+    # the manifest keeps, per part, what made its numbers: table1's is the interrupted run's
+    man = json.loads((out / "manifest.json").read_text())
+    t1, t2 = (json.loads((out / f"{p}.json").read_text()) for p in ("table1", "table2"))
+    assert man["parts_made_by"]["table1"] == t1["made_by"] and man["parts_made_by"]["table2"] == t2["made_by"]
+    assert set(t1["made_by"]) == set(runner.PROVENANCE) and "jax" in t1["made_by"]["versions"]
+    assert t1["made_by"]["created"] <= t2["made_by"]["created"]
+
+
+def test_provenance_of_parts_written_before_they_carried_it(short_run, tmp_path):
+    """A reused part without ``made_by`` (written by an older version) takes the previous manifest's
+    record when that run computed it, and nothing when it did not: a rerun never claims its own."""
+    src, _, _ = short_run
+    out = tmp_path / "o"
+    shutil.copytree(src, out)
+    for p in ("table1", "table2"):
+        d = json.loads((out / f"{p}.json").read_text())
+        del d["made_by"]
+        (out / f"{p}.json").write_text(json.dumps(d))
+    man = json.loads((out / "manifest.json").read_text())
+    man.pop("parts_made_by")
+    man["git"], man["parts"]["table1"], man["parts"]["table2"] = {"commit": "0" * 40, "dirty": False}, "done", "skipped"
+    (out / "manifest.json").write_text(json.dumps(man))
+    runner.run(runner.Config(out=out, formats=("png", "svg"), **SHORT), "all", progress=False)
+    made = json.loads((out / "manifest.json").read_text())["parts_made_by"]
+    assert made["table1"]["git"] == {"commit": "0" * 40, "dirty": False} and made["table2"] is None
+    assert made["effort"] == json.loads((out / "effort.json").read_text())["made_by"]
 
 
 def test_every_table_file(short_run):
@@ -199,7 +225,11 @@ def test_tuned_comparison_plumbing(short_run, tmp_path):
         assert "## Defaults and tuned gain sets (robust over the tissue box)" in rep
         assert "| # | claim | defaults | tuned |" in rep
         assert "| PID+DOB | 25 % | 12 % |" in rep  # pass rates read from summary.json, as percentages
-    assert "## Defaults and tuned gain sets (on the nominal world)" in (out / "REPORT.md").read_text()
+    combined = (out / "REPORT.md").read_text()
+    assert "## Defaults and tuned gain sets (on the nominal world)" in combined
+    # both folders show tissue_box's summary.json: the defaults' report, which holds both sections, once
+    assert combined.count("| PID+DOB | 25 % | 12 % |") == 1 and "The table of the section above" in combined
+    assert "| PID+DOB | 25 % | 12 % |" in (out / "tuned-nominal" / "REPORT.md").read_text()
     comp = json.loads((out / "comparison.json").read_text())
     assert set(comp) == {"tissue_box", "nominal"}
     assert set(comp["tissue_box"]["claims"]) == {"defaults", "tuned"}
