@@ -15,11 +15,13 @@ missing or empty                       start              error (nothing)     st
 files but no ``run.json``              error              error (nothing)     start afresh [2]_
 =====================================  =================  ==================  =====================
 
-.. [1] the parts already recorded are forgotten and recomputed;
+.. [1] the parts already recorded are forgotten and recomputed (their files stay, listed as
+   ``earlier_files``, until the run rewrites them or a ``--force`` deletes them);
    ``resume="auto"`` (for commands that resume by default, such as
    ``sweep``) continues here instead, and starts where there is nothing.
-.. [2] the files of the old run's recorded parts are deleted first, so no
-   stale result survives under the new ``run.json``; other files are left.
+.. [2] the files of the old run's recorded parts (and its ``earlier_files``) are
+   deleted first, so no stale result survives under the new ``run.json``; other
+   files, and anything outside the folder, are left.
 
 ``force`` together with ``resume=True`` is refused (inconsistent flags).
 Every refusal is a :class:`~jaxforce.ParameterError` (CLI exit 2) naming the
@@ -97,8 +99,13 @@ class RunDir:
         return bool(rec) and rec["fingerprint"] == fingerprint and all((self.path / f).exists() for f in rec["files"])
 
     def mark_part(self, name: str, fingerprint: str, files: Iterable[str | Path]) -> "RunDir":
-        """Record part ``name`` as finished (files relative to :attr:`path`); rewrites ``run.json``."""
-        rel = [self._relative(f) for f in files]
+        """Record part ``name`` as finished (files relative to :attr:`path`); rewrites ``run.json``.
+
+        The files an earlier record of the same part named, and that still exist, stay in its list (a
+        resumed run that draws its figures in another format keeps the first ones recorded, so that a
+        later ``--force`` deletes them too)."""
+        rel = list(dict.fromkeys(self._relative(f) for f in files))
+        rel += [f for f in (self.parts.get(name) or {}).get("files", []) if f not in rel and (self.path / f).exists()]
         parts = {**self.parts, name: {"fingerprint": fingerprint, "files": rel,
                                       "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}}
         new = dataclasses.replace(self, parts=parts)
@@ -109,12 +116,21 @@ class RunDir:
 
     def _relative(self, f: str | Path) -> str:
         """``f`` relative to :attr:`path`: a name in the folder stays; a path (absolute, or relative to the
-        working directory, such as ``runs/simulate/metrics.json``) inside the folder is made relative."""
+        working directory, such as ``runs/simulate/metrics.json``) inside the folder is made relative.
+
+        Raises:
+          ValueError: ``f`` is outside the folder (a run records only its own files, which ``--force``
+            may delete).
+        """
         p = Path(f)
-        inside = p.resolve().is_relative_to(self.path.resolve())
-        if (p.is_absolute() or p.exists()) and inside and not (self.path / p).exists():
-            return os.path.relpath(p.resolve(), self.path.resolve())
-        return str(p)
+        root = self.path.resolve()
+        if p.is_absolute() or (p.exists() and not (self.path / p).exists()):  # a path (absolute, or from the cwd)
+            q = p.resolve()
+        else:  # a name in the folder
+            q = (self.path / p).resolve()
+        if not q.is_relative_to(root):
+            raise ValueError(f"{str(f)!r} is not inside the run folder {str(self.path)!r}")
+        return os.path.relpath(q, root)
 
     def part(self, name: str) -> dict | None:
         """The record of part ``name``, or ``None``."""
@@ -201,18 +217,38 @@ def prepare(out_dir: str | Path, config: dict, *, command: str, force: bool = Fa
             why = (f"holds a run with another config (fingerprint {rec['fingerprint']}, this one {fp}; "
                    + ", ".join(diffs[:3]) + (f" and {len(diffs) - 3} more" if len(diffs) > 3 else "") + ")")
         raise ParameterError(f"{where} {why}; use --force to overwrite it, or another --out")
+    old_files = recorded_files(path, rec)
     if not same:  # forced: no stale result of the old run may survive under the new record
-        for part in (rec.get("parts") or {}).values():
-            for f in part.get("files", []):
-                (path / f).unlink(missing_ok=True)
-    return _start(path, config, command, fp)
+        for f in old_files:
+            (path / f).unlink(missing_ok=True)
+        old_files = []
+    # the same config started afresh: its earlier files stay, and stay recorded, so that a later --force
+    # deletes them too (a figure format or a plot the new run no longer writes would survive it otherwise)
+    return _start(path, config, command, fp, earlier=[f for f in old_files if (path / f).exists()])
 
 
-def _start(path: Path, config: dict, command: str, fp: str) -> RunDir:
+def recorded_files(path: Path, rec: dict) -> list[str]:
+    """Every file ``rec`` (a ``run.json``) records, its parts' and its ``earlier_files``, that lies inside
+    ``path`` (relative to it); a record of an older version may name an absolute path, which is kept
+    only if it is inside the folder."""
+    names = [f for part in (rec.get("parts") or {}).values() for f in part.get("files", [])]
+    names += list(rec.get("earlier_files") or [])
+    root, out = path.resolve(), []
+    for f in names:
+        q = (path / f).resolve()
+        if q.is_relative_to(root) and q != root:
+            rel = os.path.relpath(q, root)
+            if rel not in out:
+                out.append(rel)
+    return out
+
+
+def _start(path: Path, config: dict, command: str, fp: str, earlier: list[str] = ()) -> RunDir:
     from ._version import __version__
 
     path = ensure_writable_dir(path)
     record = {"command": command, "fingerprint": fp, "jaxforce_version": __version__,
-              "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "config": json.loads(canonical(config)), "parts": {}}
+              "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "config": json.loads(canonical(config)), "parts": {},
+              "earlier_files": list(earlier)}
     atomic_write_text(path / RUN_FILE, json.dumps(record, indent=2))
     return RunDir(path, command, fp, False, {})

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -268,3 +269,32 @@ def test_box_cli_with_a_preload_leaves_the_headline_summary_alone(tmp_path):
     assert run.returncode == 0, run.stderr
     assert "preload 2.5 mN" in (tmp_path / "runs" / "box-preload" / "summary.md").read_text()
     assert not (tmp_path / "tuning").exists()
+
+
+def test_box_cli_refuses_another_studys_summary_before_simulating(tmp_path, monkeypatch, capsys):
+    """`jaxforce box` with a small sample used to replace the shipped 2048-point headline in place."""
+    import shutil
+
+    from jaxforce.cli import main
+    from tuning.tissue import summary
+
+    out = tmp_path / "box"
+    out.mkdir()
+    shutil.copy(summary.locate(Path(summary.RESULTS) / "summary.json"), out / "summary.json")
+    before = (out / "summary.json").read_text()
+
+    def never(*a, **k):
+        raise AssertionError("simulated before checking --out")
+
+    monkeypatch.setattr(summary, "box_summary", never)
+    assert main(["box", "--n", "2", "--duration", "0.05", "--controller", "proposed", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "another study" in err and "sample.n 2048 -> 2" in err and "--force" in err, err
+    assert (out / "summary.json").read_text() == before
+    # the headline's own study (the shipped summary's sample, frequencies and controllers) may replace it
+    headline = box.BoxSample(n=2048, seed=2026, duration=5.0, world="default")
+    assert summary.check_out(out, summary.identity(headline, (0.5, 1.0), summary.CONTROLLERS)) == out
+    (out / "summary.json").write_text("{}")
+    assert main(["box", "--n", "2", "--out", str(out)]) == 2 and "not a box summary" in capsys.readouterr().err
+    with pytest.raises(AssertionError, match="simulated before"):  # --force goes on to simulate
+        main(["box", "--n", "2", "--out", str(out), "--force"])

@@ -1,7 +1,7 @@
 """``jaxforce box``: pass rates of the shipped defaults and the robust box sets on an LHS of the tissue box.
 
     jaxforce box                                  # 2048 points, seed 2026, 0.5 and 1 Hz, 5 s, default world
-    python -m tuning.tissue.box_cli --n 256 --out /tmp/box       # until `box` is registered
+    python -m tuning.tissue.box_cli --n 256 --out /tmp/box       # the same, without the jaxforce entry point
 
 Writes ``summary.json`` (pass rates, status classes, commands, manifest) and ``summary.md``. The CLI
 parses arguments and calls :mod:`tuning.tissue.summary`; it holds no logic.
@@ -31,6 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "with a preload runs/box-preload, so the headline's summary is not replaced)")
     p.add_argument("--sweeps", default=None, metavar="DIR",
                    help="keep each sweep's chunks in DIR/<freq>_<set>/ (a rerun reuses them; default: memory only)")
+    p.add_argument("--force", action="store_true",
+                   help="replace a summary.json of another study (sample, frequencies, controllers) in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -45,16 +47,18 @@ def run(args) -> int:
     from .box import BoxSample
 
     sample = BoxSample(n=args.n, seed=args.seed, duration=args.duration, world=args.world, offset=args.offset)
-    s = summary.box_summary(sample, tuple(args.freqs or (0.5, 1.0)), tuple(args.controllers or summary.CONTROLLERS),
-                            progress=not args.quiet, sweeps_dir=args.sweeps)
-    argv = getattr(args, "argv", ["python -m tuning.tissue.box_cli", *sys.argv[1:]])
+    freqs, controllers = tuple(args.freqs or (0.5, 1.0)), tuple(args.controllers or summary.CONTROLLERS)
     out = args.out or ("runs/box-preload" if args.offset else summary.RESULTS)  # RESULTS: the headline folder
+    summary.check_study(sample, freqs, controllers)  # before anything is simulated or written
+    summary.check_out(out, summary.identity(sample, freqs, controllers), force=args.force)
+    s = summary.box_summary(sample, freqs, controllers, progress=not args.quiet, sweeps_dir=args.sweeps)
+    argv = getattr(args, "argv", ["python -m tuning.tissue.box_cli", *sys.argv[1:]])
     for p in summary.write(s, out, argv):
         print(f"wrote {p}")
     return 0
 
 
-if __name__ == "__main__":  # until the lead registers `box` in jaxforce/cli/main.py
+if __name__ == "__main__":  # `python -m tuning.tissue.box_cli`: the registered `jaxforce box`
     import importlib
 
     _main = importlib.import_module("jaxforce.cli.main")

@@ -9,6 +9,8 @@ import math
 from pathlib import Path
 from typing import Sequence
 
+from jaxforce.validation import ParameterError
+
 from ..shipped import locate
 from . import box as boxmod
 from .oracle import RESULTS, robust_params_file
@@ -81,8 +83,7 @@ def box_summary(sample: boxmod.BoxSample, freqs: Sequence[float] = (0.5, 1.0),
     nominal = nominal_files(controllers)
     if nominal:
         sets["nominal"] = nominal
-    for f in freqs:
-        dataclasses.replace(sample, freq=float(f)).check()
+    check_study(sample, freqs, controllers)
     out = {"criterion": f"status ok, gains not failing Property 1, and MaxAE <= {boxmod.PASS_THRESHOLD * 1e3:g} mN",
            "sample": dataclasses.asdict(sample), "box": boxmod.tissue_box(), "results": {}}
     for f in freqs:
@@ -160,6 +161,69 @@ def to_markdown(s: dict, argv: Sequence[str] = (), oracle: dict | None = None) -
                         f"clause applies to the map's set: {'met' if share >= TARGET_OF_ORACLE else 'NOT met'}")
         lines.append(txt)
     return "\n".join(lines) + "\n"
+
+
+def check_study(sample: boxmod.BoxSample, freqs: Sequence[float], controllers: Sequence[str]) -> None:
+    """The sample at every frequency and the controller names, before anything is simulated or written.
+
+    Raises:
+      ParameterError: a field out of range (naming it, the value and the range), or an unknown controller.
+    """
+    import jaxforce
+
+    for f in freqs:
+        dataclasses.replace(sample, freq=float(f)).check()
+    for c in controllers:
+        jaxforce.controller(c)
+
+
+def identity(sample: boxmod.BoxSample, freqs: Sequence[float], controllers: Sequence[str]) -> dict:
+    """What makes two box summaries the same study: the sample (less its frequency), the frequencies and the
+    controllers; compared by :func:`check_out` against the summary already in a folder."""
+    smp = {k: v for k, v in dataclasses.asdict(sample).items() if k != "freq"}
+    return {"sample": json.loads(json.dumps(smp)), "freqs": [f"{float(f):g}Hz" for f in freqs],
+            "controllers": list(controllers)}
+
+
+def _identity_of(doc: dict) -> dict:
+    """:func:`identity` of a written summary (a field it predates takes the sample's default)."""
+    sets = next(iter(doc["results"].values()))
+    sample = boxmod.BoxSample(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in doc["sample"].items()})
+    return identity(sample, [float(k.removesuffix("Hz")) for k in doc["results"]],
+                    list(next(iter(sets.values()))["controllers"]))
+
+
+def _flat(ident: dict) -> dict:
+    return {(f"{k}.{j}" if isinstance(v, dict) else k): (w if isinstance(v, dict) else v)
+            for k, v in ident.items() for j, w in (v.items() if isinstance(v, dict) else [(None, v)])}
+
+
+def check_out(out_dir: str | Path, ident: dict, force: bool = False) -> Path:
+    """Before any simulation: ``out_dir`` must be writable, and a ``summary.json`` already there must be
+    of the same study (:func:`identity`) unless ``force``; a rerun of the same study replaces it.
+
+    Raises:
+      ParameterError: an unwritable folder, or another study's (or an unreadable) summary without ``force``.
+    """
+    from jaxforce.io import ensure_writable_dir
+
+    out = ensure_writable_dir(out_dir)
+    f = out / "summary.json"
+    if force or not f.exists():
+        return out
+    where = f"output folder {str(out)!r}"
+    try:
+        old = _identity_of(json.loads(f.read_text()))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, StopIteration):
+        raise ParameterError(f"{where}: summary.json is not a box summary this version reads; use --force to "
+                             "replace it, or another --out") from None
+    flat_old, flat_new = _flat(old), _flat(ident)
+    diffs = [f"{k} {flat_old.get(k)} -> {flat_new.get(k)}" for k in sorted(set(flat_old) | set(flat_new))
+             if flat_old.get(k) != flat_new.get(k)]
+    if diffs:
+        raise ParameterError(f"{where} holds the box summary of another study ({', '.join(diffs[:3])}); use --force "
+                             "to replace it, or another --out")
+    return out
 
 
 def write(s: dict, out_dir: str | Path = RESULTS, argv: Sequence[str] = ()) -> list[Path]:
