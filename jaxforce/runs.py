@@ -195,12 +195,14 @@ METRIC_ROWS = (
     ("MAE", "mae", "N", 1.0),
     ("MaxAE", "maxae", "N", 1.0),
     ("MaxAE", "maxae_pct", "% of 0.2 N", 1.0),
-    ("sum|u_NN| (first 5 s)", "effort_nn", "V", 1.0),
-    ("sum|u_s| (first 5 s)", "effort_s", "V", 1.0),
+    ("sum|u_NN| (first {window:g} s)", "effort_nn", "V", 1.0),
+    ("sum|u_s| (first {window:g} s)", "effort_s", "V", 1.0),
     ("RBFNN share of u_n", "nn_share", "%", 100.0),
     ("Theorem 1: rho_hat >= |eps|", "thm1_fraction", "% of steps", 100.0),
 )
-"""The metrics ``jaxforce simulate`` reports, with their units as printed."""
+"""The metrics ``jaxforce simulate`` reports, with their units as printed (``{window}``: the effort
+window, ``SimOptions.effort_window`` or the run's duration if shorter). The Theorem 1 row is left out
+for a controller without the adaptive SMC."""
 
 METRIC_UNITS = {"rmse": "N", "mae": "N", "maxae": "N", "maxae_pct": "%", "effort_nn": "V", "effort_s": "V",
                 "nn_share": "-", "tv_u": "V", "max_F": "N", "thm1_fraction": "-", "v_decrease_fraction": "-",
@@ -210,11 +212,15 @@ METRIC_UNITS = {"rmse": "N", "mae": "N", "maxae": "N", "maxae_pct": "%", "effort
 def summary(out: RunOutput) -> dict:
     """The machine-readable result (what ``--json`` prints): status, metrics mean/std/unit, stability.
 
-    ``metrics`` is ``null`` when any seed diverged: partial sums are not
-    results. ``diverged`` lists each diverged seed with step, time and reason.
+    ``status`` is ``ok`` when every seed's run status is ``ok``, ``diverged`` when any seed diverged,
+    else ``diagnosed`` (a limit cycle, lost contact, saturation or a large error: docs/statuses.md; the
+    run went to the end, but it is not a force-control result). ``metrics`` is ``null`` when any seed
+    diverged: partial sums are not results. ``diverged`` lists each diverged seed with step, time and
+    reason, ``diagnosis`` each diagnosed one with its class, step and time.
     """
     c = out.config
     ok = not out.diverged
+    diagnosis = [{"seed": s["seed"], **d} for s in out.seed_status for d in s["diagnosis"]]
     mets = None
     if ok:
         keys = out.seed_metrics[0].keys()
@@ -223,7 +229,7 @@ def summary(out: RunOutput) -> dict:
                     "unit": METRIC_UNITS.get(k, "")} for k, v in arr.items()}
     return {
         "command": "simulate",
-        "status": "ok" if ok else "diverged",
+        "status": "diverged" if not ok else "diagnosed" if diagnosis else "ok",
         "controller": out.controller.name,
         "world": c.world,
         "membrane": c.membrane,
@@ -231,9 +237,10 @@ def summary(out: RunOutput) -> dict:
         "duration_s": out.duration,
         "seeds": [s["seed"] for s in out.seed_status],
         "diverged": out.diverged,
-        "diagnosis": [{"seed": s["seed"], **d} for s in out.seed_status for d in s["diagnosis"]],
+        "diagnosis": diagnosis,
         "metrics": mets,
         "stability_ok": bool(out.stability.ok),
+        "theorem1_applies": bool(out.stability.theorem1_applies),
     }
 
 
@@ -243,19 +250,24 @@ def format_summary(doc: dict) -> str:
     head = (f"{doc['controller']} | {doc['world']} world | membrane {doc['membrane']} | {doc['reference']} | "
             f"{n} seed{'s' if n > 1 else ''} from {doc['seeds'][0]}")
     lines = [head, "-" * len(head)]
-    if doc["status"] != "ok":
+    if doc["status"] == "diverged":
         for d in doc["diverged"]:
             lines.append(f"DIVERGED: seed {d['seed']}: {d['reason']} at step {d['step']} (t = {d['t']:.4f} s)")
         lines.append(f"no metrics: {len(doc['diverged'])} of {n} seed(s) diverged, and the sums before a "
                      "divergence are not a result")
         return "\n".join(lines)
     lines.append(f"{'metric':32s} {'value':>12s} {'spread (std)':>13s}  unit")
+    window = min(SimOptions().effort_window, doc["duration_s"])
     for label, key, unit, scale in METRIC_ROWS:
+        if key == "thm1_fraction" and not doc.get("theorem1_applies", True):
+            continue
+        label = label.format(window=window)
         m = doc["metrics"][key]
         spread = f"{scale * m['std']:13.4g}" if n > 1 else f"{'-':>13s}"
         lines.append(f"{label:32s} {scale * m['mean']:12.4g} {spread}  {unit}")
     for d in doc.get("diagnosis", []):
-        lines.append(f"note: seed {d['seed']}: {d['name']} from step {d['step']} (t = {d['t']:.4f} s)")
+        lines.append(f"NOT OK: seed {d['seed']}: {d['name']} from step {d['step']} (t = {d['t']:.4f} s); "
+                     "the metrics cover the whole run, but it is not a force-control result (docs/statuses.md)")
     return "\n".join(lines)
 
 
@@ -271,6 +283,7 @@ def save_results(out: RunOutput, directory: str | Path, argv: list[str] | None =
     tr = out.result.traj
     atomic_savez(d / "trajectory.npz", compressed=True, **{k: np.asarray(v) for k, v in tr._asdict().items()})
     extra = {"argv": argv} if argv is not None else {}
+    summ = summary(out)
     doc = manifest(
         {"simulate": dataclasses.asdict(out.config), "params": to_dict(out.params), "world": to_dict(out.world)},
         seed=out.config.seed,
@@ -279,10 +292,10 @@ def save_results(out: RunOutput, directory: str | Path, argv: list[str] | None =
         seeds=[s["seed"] for s in out.seed_status],
         seed_metrics=out.seed_metrics,
         seed_status=out.seed_status,
-        summary=summary(out),
+        summary=summ,
         stability=out.stability.as_dict(),
         stability_table=out.stability.table(),
-        status={"ok": not out.diverged, "diverged": out.diverged},
+        status={"ok": summ["status"] == "ok", "diverged": out.diverged, "diagnosis": summ["diagnosis"]},
         **extra,
     )
     write_json(d / "metrics.json", doc)

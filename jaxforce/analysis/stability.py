@@ -22,7 +22,8 @@ report is OK only when every evaluated verdict passes.
   ``rho_hat >= |eps|``; the verdict passes when it holds on at least
   ``theorem1_min_fraction`` of the steps (default
   :data:`THEOREM1_MIN_FRACTION`: the hypothesis must hold along the run,
-  not on a few steps). Also reported, not judged: the fraction of those
+  not on a few steps). A run that diverged FAILS it whatever the share (the
+  theorem is about a bounded error). Also reported, not judged: the fraction of those
   steps after which ``V_e = e^T P e / 2`` decreased, and the trend of ``||e||``.
 """
 
@@ -127,7 +128,8 @@ class StabilityReport:
         radii = list(self.loop_radius.values())
         thm = None
         if self.theorem1 is not None and self.theorem1_applies:
-            thm = bool(self.theorem1["condition_fraction"] >= self.theorem1_min_fraction)
+            thm = (self.theorem1.get("diverged_step") is None
+                   and bool(self.theorem1["condition_fraction"] >= self.theorem1_min_fraction))
         return {
             "property1": self.hurwitz,
             "lyapunov": lyap,
@@ -189,6 +191,8 @@ class StabilityReport:
             text = (f"rho_hat >= |eps| on {100 * t['condition_fraction']:.1f} % of steps "
                     f"(>= {100 * self.theorem1_min_fraction:.0f} % required); V_e decreased after "
                     f"{100 * t['v_decrease_fraction']:.1f} % of those; ||e|| trend {t['e_trend']:+.3g} /s")
+            if t.get("diverged_step") is not None:
+                text = f"the run diverged at step {t['diverged_step']}; before it: " + text
             if not self.theorem1_applies:
                 text = "not applicable (no adaptive SMC); " + text
             line("theorem1", text)
@@ -229,11 +233,15 @@ def lyapunov_check(gains: FeedbackGains, b_hat: float, q) -> dict:
 
 def theorem1_check(result) -> dict:
     """Theorem 1 along a simulated run (see the module docstring)."""
+    from .status import is_diverged
+
     m = from_accumulators(result.acc)
+    code, step = (np.asarray(a) for a in (result.status.code, result.status.step))
     out = {
         "condition_fraction": float(m.thm1_fraction),
         "v_decrease_fraction": float(m.v_decrease_fraction),
         "e_trend": float(m.e_trend),
+        "diverged_step": int(step.min()) if np.any(is_diverged(code)) else None,
     }
     tr = result.traj
     if tr is not None and np.ndim(tr.t) == 1:

@@ -84,6 +84,8 @@ def run(args: argparse.Namespace) -> int:
     if rd.part_ok("results", rd.fingerprint):
         saved = json.loads((rd.path / "metrics.json").read_text())
         doc, stability = saved["summary"], saved.get("stability_table", "")
+        if doc["status"] == "ok" and doc.get("diagnosis"):  # written before diagnosed runs stopped saying ok
+            doc = {**doc, "status": "diagnosed"}
         print(f"resumed: the results in {rd.path} match this config; nothing recomputed", file=sys.stderr)
     else:
         out = run_simulation(cfg, built)
@@ -100,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({**doc, "out_dir": str(rd.path), "files": files, "resumed": rd.resumed}, indent=2))
     else:
-        if doc["status"] != "ok":
+        if doc["status"] == "diverged":
             d = doc["diverged"][0]
             print(f"\nDIVERGED: seed {d['seed']}: {d['reason']} at step {d['step']} (t = {d['t']:.4f} s)")
         print("\nwrote " + ", ".join(files))

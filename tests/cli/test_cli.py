@@ -24,6 +24,7 @@ def test_simulate_writes_results_and_resumes(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "RMSE" in text and "MaxAE" in text and "Hurwitz" in text and "DIVERGED" not in text
     assert "sinusoid 0.5 Hz, 0.2 N peak" in text
+    assert "sum|u_NN| (first 0.05 s)" in text and "Theorem 1: rho_hat" in text  # the effort window is the run
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["seed"] == 0 and doc["seeds"] == [0, 1]
     assert doc["config"]["simulate"]["controller"] == "proposed"
@@ -69,7 +70,7 @@ def test_simulate_with_params_file_and_membrane_file(tmp_path, capsys):
     (tmp_path / "m.json").write_text(json.dumps({"lam": 3e4, "gamma": 9e5, "nu": 1.4}))
     rc = main(["simulate", *DUR, "--params", str(tmp_path / "p.json"), "--membrane",
                str(tmp_path / "m.json"), "--no-plot", "--out", str(tmp_path / "o"), "--reference", "step"])
-    assert rc == 0
+    assert rc in (0, 1)  # it ran (1: the step's overshoot may be diagnosed); what is tested is the two files
     text = capsys.readouterr().out
     assert "step 0.2 N at 0 s" in text and "Hz" not in text.splitlines()[0]
     doc = json.loads((tmp_path / "o" / "metrics.json").read_text())
@@ -99,9 +100,32 @@ def test_diverged_run_reports_no_metrics(tmp_path, capsys):
     d = js["diverged"][0]
     assert d["step"] >= 0 and d["t"] == pytest.approx(d["step"] * 1e-3)
     assert "DIVERGED" in cap.err and "RMSE" not in cap.err
+    # a diverged run fails Theorem 1, whatever share of its few steps met the condition
+    assert "[FAIL] Theorem 1 along the run: the run diverged at step" in cap.err and js["stability_ok"] is False
     doc = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert doc["metrics"] is None and doc["status"]["ok"] is False
     assert (tmp_path / "o" / "tracking.png").exists()
+
+
+def test_diagnosed_run_is_not_reported_ok(tmp_path, capsys):
+    """Soft tissue (lam 5e3, nu 1.2) with the default gains limit-cycles: metrics, but status and exit code
+    say it is not a force-control result (it used to print status ok and a note)."""
+    (tmp_path / "soft.json").write_text(json.dumps({"lam": 5e3, "gamma": 6e5, "nu": 1.2}))
+    args = ["simulate", "--duration", "2", "--membrane", str(tmp_path / "soft.json"), "--no-plot"]
+    rc = main(args + ["--out", str(tmp_path / "o"), "--json"])
+    js = json.loads(capsys.readouterr().out)
+    assert rc == 1 and js["status"] == "diagnosed" and js["metrics"]["maxae"]["mean"] > 0.2
+    assert js["diagnosis"][0]["name"] == "limit_cycle" and js["diagnosis"][0]["step"] > 0
+    doc = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert doc["status"]["ok"] is False and doc["status"]["diagnosis"] == js["diagnosis"]
+    assert main(args + ["--out", str(tmp_path / "o"), "--resume"]) == 1
+    assert "NOT OK: seed 0: limit_cycle from step" in capsys.readouterr().out
+
+
+def test_no_theorem1_row_without_the_smc(tmp_path, capsys):
+    assert main(["simulate", *DUR, "--controller", "pid_dob", "--no-plot", "--out", str(tmp_path / "o")]) == 0
+    text = capsys.readouterr().out
+    assert "RMSE" in text and "Theorem 1: rho_hat" not in text and "not applicable (no adaptive SMC)" in text
 
 
 def test_unusable_output_folder(tmp_path, capsys):
