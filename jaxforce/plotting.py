@@ -84,11 +84,15 @@ def parse_formats(spec: str | Iterable[str]) -> tuple[str, ...]:
     return tuple(dict.fromkeys(items))
 
 
-def check_dpi(dpi) -> None:
-    """Raise :class:`ParameterError` unless ``dpi`` is in [30, 1200]."""
-    from .validation import check_range
+DPI_RANGE = (20, 1200)
+"""The figure resolutions every command accepts, dots per inch."""
 
-    check_range("figure", "dpi", dpi, 30, 1200)
+
+def check_dpi(dpi, where: str = "figure") -> None:
+    """Raise :class:`ParameterError` unless ``dpi`` is an integer in :data:`DPI_RANGE`."""
+    from .validation import check_int
+
+    check_int(where, "dpi", dpi, *DPI_RANGE)
 
 
 def _plt():
@@ -141,13 +145,15 @@ def mark_divergence(axes, t: float | None, why: str = "") -> None:
     if t is None:
         return
     for i, ax in enumerate(axes):
+        lo, hi = ax.get_xlim()
         ax.axvline(t, color=DIVERGED_COLOR, lw=1.2, ls="-", zorder=5)
-        ax.axvspan(t, ax.get_xlim()[1], color=DIVERGED_COLOR, alpha=0.08, zorder=0)
-        if i == 0:
+        ax.axvspan(t, hi, color=DIVERGED_COLOR, alpha=0.08, zorder=0)
+        if i == 0:  # on the side of the line with more room, so it stays inside the axes (off the y label)
+            right = t < 0.5 * (lo + hi)
             ax.annotate(f"DIVERGED at t = {t:.3f} s" + (f"\n({why})" if why else ""), xy=(t, 0.5),
-                        xycoords=("data", "axes fraction"), xytext=(-4, 0), textcoords="offset points",
-                        ha="right", va="center", fontsize=8, color=DIVERGED_COLOR,
-                        bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"})
+                        xycoords=("data", "axes fraction"), xytext=(4 if right else -4, 0),
+                        textcoords="offset points", ha="left" if right else "right", va="center", fontsize=8,
+                        color=DIVERGED_COLOR, bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"})
 
 
 def _cut(t: np.ndarray, diverged_at: float | None, *arrays):

@@ -34,6 +34,7 @@ MARKERS = {"diverged": "X", "limit_cycle": "o", "contact_lost": "v", "saturated"
 _GRID_MAX = 64  # at most this many distinct values: drawn cell by cell
 _OVERLAY = "#D55E00"  # Okabe-Ito vermillion: not-ok markers
 _NO_DATA = "#bbbbbb"
+_XTICKS, _YTICKS = 5, 8  # at most this many tick intervals on a heatmap's x and y axes
 
 
 def _halo():
@@ -46,14 +47,21 @@ def _marker(cls: str) -> str:
     return MARKERS.get(cls, "*")
 
 
-def _axis_cells(v: np.ndarray, log: bool, bins: int):
-    """``(edges, index of each value, tick positions, tick labels, scale)`` of one axis."""
+def _threshold_label(metric: str, value: float) -> str:
+    """``"pass threshold (20 mN)"``: the threshold in the metric's display unit."""
+    lab = labels.SWEEP_LABELS.get(metric)
+    return f"pass threshold ({value:g}{f' {lab.unit}' if lab and lab.unit != '-' else ''})"
+
+
+def _axis_cells(v: np.ndarray, log: bool, bins: int, nticks: int = _YTICKS):
+    """``(edges, index of each value, tick positions, tick labels, scale)`` of one axis (at most ``nticks`` + 1 ticks)."""
+    from matplotlib.ticker import MaxNLocator
+
     u = np.unique(v)
     if len(u) <= _GRID_MAX:
-        ticks = np.arange(len(u))
-        step = max(1, len(u) // 8)
-        return (np.arange(len(u) + 1) - 0.5, np.searchsorted(u, v), ticks[::step],
-                [f"{x:.3g}" for x in u[::step]], "linear")
+        ticks = MaxNLocator(nticks, integer=True).tick_values(0, len(u) - 1).astype(int)
+        ticks = ticks[(ticks >= 0) & (ticks < len(u))]
+        return np.arange(len(u) + 1) - 0.5, np.searchsorted(u, v), ticks, [f"{x:.3g}" for x in u[ticks]], "linear"
     f, g = (np.log, np.exp) if log else ((lambda a: a), (lambda a: a))
     e = np.linspace(f(u[0]), f(u[-1]), bins + 1)
     return g(e), np.clip(np.searchsorted(e, f(v), side="right") - 1, 0, bins - 1), None, None, "log" if log else "linear"
@@ -104,13 +112,15 @@ def plot_heatmap(table: dict[str, np.ndarray], metric: str, x: str, y: str, path
     A cell is the mean over its runs with metrics (other axes and seeds
     averaged). Returns the files written (``path_stem`` + ``.png``, ...).
     """
+    from matplotlib.ticker import MaxNLocator
+
     from .status import is_diverged
 
     plt = _pyplot()
     ctrls = controllers_of(table)
     sc = labels.scale(metric)
-    xa = _axis_cells(table[x], log[0], bins)
-    ya = _axis_cells(table[y], log[1], bins)
+    xa = _axis_cells(table[x], log[0], bins, _XTICKS)
+    ya = _axis_cells(table[y], log[1], bins, _YTICKS)
     shape = (len(xa[0]) - 1, len(ya[0]) - 1)
     panels = []
     for c in ctrls:
@@ -121,33 +131,38 @@ def plot_heatmap(table: dict[str, np.ndarray], metric: str, x: str, y: str, path
     finite = np.concatenate([z[np.isfinite(z)] for z, _ in panels] + [np.array([])])
     vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
     cmap = plt.get_cmap("cividis").with_extremes(bad=_NO_DATA)
-    fig, axs = plt.subplots(1, len(ctrls), figsize=(4.2 * len(ctrls) + 1.2, 3.9), squeeze=False, sharey=True)
+    fig, axs = plt.subplots(1, len(ctrls), figsize=(4.2 * len(ctrls) + 1.2, 4.4), squeeze=False, sharey=True,
+                            layout="constrained")
     im, seen = None, {}
     xc, yc = 0.5 * (xa[0][1:] + xa[0][:-1]), 0.5 * (ya[0][1:] + ya[0][:-1])
     for ax, c, (z, overlay) in zip(axs[0], ctrls, panels):
         im = ax.pcolormesh(xa[0], ya[0], np.ma.masked_invalid(z.T), vmin=vmin, vmax=vmax, cmap=cmap, shading="flat")
         if threshold is not None and vmin < sc * threshold < vmax and min(shape) >= 2 and np.isfinite(z).sum() >= 4:
-            ax.contour(xc, yc, np.where(np.isfinite(z), z, vmax).T, levels=[sc * threshold], colors="black",
-                       linewidths=1.6, path_effects=[_halo()])
-            seen.setdefault(f"pass threshold ({sc * threshold:g})", plt.Line2D([], [], color="black", lw=1.6))
+            # Over cells with metrics only: no contour closes around a lone cell (it would look like a marker).
+            cs = ax.contour(xc, yc, np.ma.masked_invalid(z.T), levels=[sc * threshold], colors="black",
+                            linewidths=1.6, path_effects=[_halo()])
+            if any(len(p.vertices) for p in cs.get_paths()):
+                seen.setdefault(_threshold_label(metric, sc * threshold), plt.Line2D([], [], color="black", lw=1.6))
         for (i, j), cls in overlay.items():
             ax.plot(xc[i], yc[j], _marker(cls), ms=6, mfc="white", mec=_OVERLAY, mew=1.3)
             seen.setdefault(cls, plt.Line2D([], [], ls="", marker=_marker(cls), mfc="white", mec=_OVERLAY))
         if np.isnan(z).any():
             seen.setdefault("no run with metrics", plt.Rectangle((0, 0), 1, 1, fc=_NO_DATA))
-        for a, set_ticks, set_labels, set_scale in ((xa, ax.set_xticks, ax.set_xticklabels, ax.set_xscale),
-                                                    (ya, ax.set_yticks, ax.set_yticklabels, ax.set_yscale)):
-            set_scale(a[4])
-            if a[2] is not None:
-                set_ticks(a[2])
-                set_labels(a[3])
+        ax.set_xscale(xa[4])
+        ax.set_yscale(ya[4])
+        for a, axis, n in ((xa, ax.xaxis, _XTICKS), (ya, ax.yaxis, _YTICKS)):
+            if a[2] is not None:  # value labels, rotated on x: "8.07e+04" is wide
+                axis.set_ticks(a[2], a[3], **(dict(rotation=30, ha="right", rotation_mode="anchor")
+                                             if axis is ax.xaxis else {}))
+            elif a[4] == "linear":
+                axis.set_major_locator(MaxNLocator(n))
         ax.set_title(c)
         ax.set_xlabel(labels.label(x))
     axs[0][0].set_ylabel(labels.label(y))
     fig.colorbar(im, ax=axs[0].tolist(), label=labels.label(metric))
     if seen:
-        fig.legend(list(seen.values()), list(seen), loc="lower center", ncol=min(5, len(seen)), fontsize=8,
-                   frameon=False, bbox_to_anchor=(0.45, -0.08))
+        fig.legend(list(seen.values()), list(seen), loc="outside lower center", ncol=min(5, len(seen)), fontsize=8,
+                   frameon=False)  # below the x labels, however tall they are
     files = _save(fig, Path(path_stem), formats, dpi)
     plt.close(fig)
     return files
@@ -157,6 +172,8 @@ def plot_lines(table: dict[str, np.ndarray], metric: str, x: str, path_stem: str
                log: bool = False, threshold: float | None = None, formats: Sequence[str] = ("png",),
                dpi: int = 150) -> list[Path]:
     """``metric`` over one axis, one line per controller (mean over other columns and seeds), non-ok runs marked."""
+    from matplotlib.ticker import MaxNLocator
+
     from .status import is_diverged
 
     plt = _pyplot()
@@ -186,9 +203,11 @@ def plot_lines(table: dict[str, np.ndarray], metric: str, x: str, path_stem: str
             ax.plot(xv[m], yv, _marker(cls), ms=6, mfc="white", mec=_OVERLAY, ls="")
             seen.setdefault(cls, plt.Line2D([], [], ls="", marker=_marker(cls), mfc="white", mec=_OVERLAY))
     if threshold is not None:
-        ax.axhline(sc * threshold, color="#555555", ls="--", lw=1.0, label="pass threshold")
+        ax.axhline(sc * threshold, color="#555555", ls="--", lw=1.0, label=_threshold_label(metric, sc * threshold))
     if log:
         ax.set_xscale("log")
+    else:  # fewer ticks than AutoLocator's: "0.00025" labels would touch
+        ax.xaxis.set_major_locator(MaxNLocator(_XTICKS))
     ax.set_xlabel(labels.label(x))
     ax.set_ylabel(labels.label(metric))
     handles, names = ax.get_legend_handles_labels()

@@ -57,9 +57,51 @@ def test_heatmap_and_lines_files(tmp_path):
                                    threshold=0.008, formats=("png", "svg"), dpi=50)
         svg = (tmp_path / "h.svg").read_text()
         assert [f.name for f in files] == ["h.png", "h.svg"]
-        for text in ("MaxAE [mN]", "λ [N/m^nu]", "pass threshold (8)", "diverged", "no run with metrics"):
+        for text in ("MaxAE [mN]", "λ [N/m^nu]", "pass threshold (8 mN)", "diverged", "no run with metrics"):
             assert text in svg, text
         one = {k: v[:4] for k, v in t.items()}
         plots.plot_lines(one, "maxae", "membrane.lam", tmp_path / "l", log=True, threshold=0.008, formats=("svg",))
         svg = (tmp_path / "l.svg").read_text()
-        assert "MaxAE [mN]" in svg and "pass threshold" in svg and "diverged (not ok)" in svg
+        assert "MaxAE [mN]" in svg and "pass threshold (8 mN)" in svg and "diverged (not ok)" in svg
+
+
+def _lhs_table(n=64):
+    u = np.random.default_rng(0).random((n, 2))
+    lam, a_hc = 5e3 * 20.0 ** u[:, 0], 5.0 + 95.0 * u[:, 1]
+    return {"controller": np.array(["proposed"] * n), "membrane.lam": lam, "membrane.a_hc": a_hc,
+            "maxae": 0.002 + 0.03 * u[:, 1], "status": np.array(["ok"] * n, dtype="<U16"),
+            "status_code": np.zeros(n, np.int64)}
+
+
+def _drawn_heatmap(monkeypatch, table, x, y, **kw):
+    """The figure plot_heatmap draws and its renderer (drawn, not saved)."""
+    figs = []
+    monkeypatch.setattr(plots, "_save", lambda fig, *a: fig.canvas.draw() or figs.append((fig, fig.canvas.get_renderer())))
+    plots.plot_heatmap(table, "maxae", x, y, "unused", **kw)
+    return figs[0]
+
+
+def _overlapping(texts, renderer):
+    boxes = [t.get_window_extent(renderer) for t in texts if t.get_visible() and t.get_text()]
+    return [(a, b) for i, a in enumerate(boxes) for b in boxes[i + 1:] if a.overlaps(b)]
+
+
+def test_heatmap_tick_labels_are_few_and_do_not_overlap(monkeypatch):
+    # 64 LHS samples (each axis a list of 64 values) and a 9 x 15 grid: the audit's unreadable strips
+    grid = {"controller": np.array(["proposed"] * 135), "sensors.force_noise": np.repeat(np.linspace(0, 2e-3, 9), 15),
+            "membrane.lam": np.tile(np.geomspace(5e3, 1e5, 15), 9), "maxae": np.linspace(0.003, 0.03, 135),
+            "status": np.array(["ok"] * 135, dtype="<U16"), "status_code": np.zeros(135, np.int64)}
+    for table, x, y in ((_lhs_table(), "membrane.lam", "membrane.a_hc"), (grid, "sensors.force_noise", "membrane.lam")):
+        fig, r = _drawn_heatmap(monkeypatch, table, x, y, threshold=0.02, dpi=300)
+        ax = fig.axes[0]
+        assert not _overlapping(ax.get_xticklabels(), r) and not _overlapping(ax.get_yticklabels(), r)
+        assert len(ax.get_xticks()) <= 6 and len(ax.get_yticks()) <= 9
+        assert fig.legends and not any(ax.xaxis.label.get_window_extent(r).overlaps(leg.get_window_extent(r))
+                                       for leg in fig.legends)  # the legend sits below the x label
+
+
+def test_no_threshold_contour_around_lone_cells(monkeypatch):
+    # an LHS design: every cell with metrics is alone; a contour around each would look like a marker
+    fig, _ = _drawn_heatmap(monkeypatch, _lhs_table(), "membrane.lam", "membrane.a_hc", threshold=0.02)
+    assert not any(len(p.vertices) for c in fig.axes[0].collections if hasattr(c, "levels") for p in c.get_paths())
+    assert not any("pass threshold" in t.get_text() for leg in fig.legends for t in leg.get_texts())
