@@ -12,6 +12,7 @@ from typing import Any
 
 import jaxforce as jf
 import jaxforce.io
+from jaxforce.plotting import check_dpi
 
 from . import paper
 
@@ -74,8 +75,7 @@ class Config:
             raise jf.ParameterError(f"world preset {self.world!r} is unknown; allowed: {sorted(jf.WORLD_PRESETS)}")
         if self.dtype not in ("float32", "float64"):
             raise jf.ParameterError(f"dtype = {self.dtype!r} is not one of ['float32', 'float64']")
-        if isinstance(self.dpi, bool) or not isinstance(self.dpi, int) or not 20 <= self.dpi <= 1200:
-            raise jf.ParameterError(f"dpi = {self.dpi!r} is outside the allowed range: an integer in [20, 1200]")
+        check_dpi(self.dpi, "experiment")
         fmts = tuple(self.formats)
         bad = [f for f in fmts if f not in FORMATS]
         if not fmts or bad:

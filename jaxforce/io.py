@@ -48,10 +48,15 @@ def read_mapping(path: str | os.PathLike, what: str = "file") -> dict:
       ParameterError: naming ``what`` and the path when the file cannot be read or parsed.
     """
     p = Path(path)
+    if p.is_dir():
+        raise ParameterError(f"{what} {str(p)!r} is a folder; allowed: a JSON, TOML or YAML file")
     try:
-        text = p.read_text()
+        text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ParameterError(f"{what} {str(p)!r} cannot be read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"{what} {str(p)!r} is not UTF-8 text (byte {exc.start}); allowed: a JSON, TOML or "
+                             "YAML file") from None
     try:
         if p.suffix == ".toml":
             import tomllib
@@ -264,6 +269,15 @@ def save_params(path: str | os.PathLike, name: str, params: Any, Ts: float | Non
     atomic_write_text(path, json.dumps(params_to_json(name, params, Ts, **extra), indent=2))
 
 
+def _version_of(dist: str) -> str | None:
+    from importlib import metadata
+
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return None
+
+
 def versions() -> dict[str, str]:
     """Versions of Python, jaxforce and the numerical stack, and the JAX devices."""
     import jax
@@ -280,6 +294,7 @@ def versions() -> dict[str, str]:
         "jaxlib": jaxlib.__version__,
         "optax": optax.__version__,
         "numpy": np.__version__,
+        "cma": _version_of("cma"),
         "devices": [str(d) for d in jax.devices()],
         "x64": bool(jax.config.jax_enable_x64),
     }
@@ -340,10 +355,13 @@ def load_membrane(spec: str | os.PathLike):
     Used by every command that takes ``--membrane``. A file missing ``lam``, ``gamma`` or ``nu`` is
     an error naming the field (no silent default).
     """
-    from .world.contact import Membrane, membrane
+    from .world.contact import MEMBRANES, Membrane, membrane
 
     p = Path(spec)
-    if p.suffix in (".json", ".toml"):
+    if p.suffix in (".json", ".toml", ".yaml", ".yml") or p.is_dir():
         data = read_mapping(p, "membrane file")
         return from_dict(Membrane, data.get("membrane", data), where=f"membrane file {p.name}", complete=True)
+    if p.exists() and str(spec) not in MEMBRANES:
+        raise ParameterError(f"membrane file {str(p)!r} has no .json, .toml or .yaml suffix; allowed: a preset "
+                             "('single_layer', 'two_layer') or a file with one of those suffixes")
     return membrane(spec)

@@ -28,6 +28,13 @@ class Parser(argparse.ArgumentParser):
     def error(self, message: str):  # noqa: D401 - argparse's API
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
+    def _get_value(self, action, arg_string):  # argparse's hook for every option value
+        # no option of these tools takes an empty value: `--out ""` is not the current folder, nor
+        # `--params ""` the defaults, nor `--controllers ""` every controller
+        if action.option_strings and not arg_string.strip():
+            raise argparse.ArgumentError(action, f"an empty value {arg_string!r}; give a value")
+        return super()._get_value(action, arg_string)
+
 
 def _concrete(value: Any) -> np.ndarray | None:
     if isinstance(value, (bool, int, float, np.number, np.ndarray)):

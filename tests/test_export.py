@@ -70,6 +70,16 @@ def test_export_refuses_to_overwrite_other_content(tmp_path, tuned, capsys):
     assert main(["export", "--params", str(path), "--format", "c-header", "--out", str(out), "--force"]) == 0
 
 
+def test_export_refuses_gains_that_fail_property_1(tmp_path, capsys):
+    p = jf.controller("proposed").default_params()
+    save_params(tmp_path / "p.json", "proposed", p.replace(gains=p.gains.replace(mu=-1.0)))
+    assert main(["export", "--params", str(tmp_path / "p.json"), "--format", "c-header"]) == 2
+    err = capsys.readouterr().err
+    assert "Hurwitz test of Property 1" in err and "--allow-unstable" in err and err.count("\n") == 1
+    assert main(["export", "--params", str(tmp_path / "p.json"), "--format", "c-header", "--allow-unstable"]) == 0
+    assert "#define JF_GAINS_MU -1.0" in capsys.readouterr().out
+
+
 def test_c_names_keep_case_only_when_upper_case_collides(tmp_path):
     assert c_names(["gains.mu", "k1", "K1"]) == {"gains.mu": "JF_GAINS_MU", "k1": "JF_k1", "K1": "JF_K1"}
     save_params(tmp_path / "p.json", "mfitsmc", jf.controller("mfitsmc").default_params())

@@ -90,7 +90,9 @@ class StabilityReport:
       k_mu, k_beta: coefficients of the characteristic polynomial.
       eig_A: eigenvalues of ``A`` (eq. 23), as ``[re, im]`` pairs.
       euler_radius: spectral radius of ``I + Ts A`` (error model as discretised).
-      loop_radius: ``{F0: spectral radius}`` of the linearised sampled closed loop.
+      loop_radius: ``{F0: spectral radius}`` of the linearised sampled closed loop (where the loop does
+        not reach ``F0``, the penalty ``1 + |F_eq / F0 - 1|`` instead: :func:`jaxforce.analysis.certificate.linearise`).
+      loop_settled: ``{F0: bool}``, whether the loop reached ``F0`` (its radius is an eigenvalue's modulus).
       P: Lyapunov solution; ``lyap_residual``: ``||A^T P + P A + Q|| / ||Q||``;
       P_symmetric, P_posdef, P_eig, lambda_min_Q: its properties.
       theorem1: dict of the trajectory checks (None without a simulation result).
@@ -106,6 +108,7 @@ class StabilityReport:
     eig_A: list | None = None
     euler_radius: float | None = None
     loop_radius: dict = dataclasses.field(default_factory=dict)
+    loop_settled: dict = dataclasses.field(default_factory=dict)
     P: list | None = None
     lyap_residual: float | None = None
     lyap_tol: float = 1e-9
@@ -158,6 +161,7 @@ class StabilityReport:
         """JSON view (``metrics.json``): the fields, ``verdicts`` (true / false / null), ``failed``, ``ok``."""
         d = dataclasses.asdict(self)
         d["loop_radius"] = {f"{k:g}": v for k, v in self.loop_radius.items()}
+        d["loop_settled"] = {f"{k:g}": v for k, v in self.loop_settled.items()}
         d["verdicts"] = self.verdicts
         d["failed"] = self.failed
         d["discrete_stable"] = self.discrete_stable
@@ -182,7 +186,9 @@ class StabilityReport:
             for key in ("property1", "lyapunov", "euler"):
                 line(key, "not applicable (no u_F gains)")
         if self.loop_radius:
-            radii = "; ".join(f"F0 = {F0:g} N: {r:.6f}" for F0, r in self.loop_radius.items())
+            radii = "; ".join(f"F0 = {F0:g} N: {r:.6f}" + ("" if self.loop_settled.get(F0, True) else
+                                                            " (not reached: penalty, not an eigenvalue)")
+                              for F0, r in self.loop_radius.items())
             line("sampled_loop", f"spectral radius {radii} (< 1 required at every F0)")
         else:
             line("sampled_loop", "not evaluated (no operating force)")
@@ -299,6 +305,7 @@ def stability_report(
     for F0 in forces:
         radius, settled = sampled_loop_radius(lin_ctrl, params, world, F0)
         rep.loop_radius[float(F0)] = radius
+        rep.loop_settled[float(F0)] = bool(settled)
         if not settled:
             how = "its equilibrium solve did not converge" if is_linear(lin_ctrl) else f"it had not settled after {SETTLE:g} s"
             rep.notes.append(f"F0 = {F0:g} N: the linearised loop is not within 1 % of F0 ({how}); "

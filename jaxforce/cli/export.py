@@ -7,7 +7,8 @@ Examples::
 
 Every parameter comes with its unit and the paper's equation; the output
 names the schema and jaxforce versions, the controller, Ts and the source.
-An existing --out with other content is kept unless --force.
+An existing --out with other content is kept unless --force; gains that fail
+the controller's static check (Property 1) are refused unless --allow-unstable.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", default=None, help="refuse a file for another controller than this one")
     p.add_argument("--out", default=None, metavar="FILE", help="file to write (default: print on stdout)")
     p.add_argument("--force", action="store_true", help="overwrite an existing --out whose content differs")
+    p.add_argument("--allow-unstable", action="store_true",
+                   help="export gains that fail the controller's static check (Property 1, Hurwitz)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -34,7 +37,12 @@ def run(args: argparse.Namespace) -> int:
     from ..io import atomic_write_text, read_params_file
     from ..validation import ParameterError
 
-    text = export(read_params_file(args.params, expect=args.controller), args.format)
+    from ..controllers import controller
+
+    pf = read_params_file(args.params, expect=args.controller)
+    if not args.allow_unstable:  # gains `simulate` refuses must not reach a hardware controller unremarked
+        controller(pf.controller).check(pf.params)
+    text = export(pf, args.format)
     if args.out is None:
         sys.stdout.write(text)
         return 0

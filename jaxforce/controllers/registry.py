@@ -6,9 +6,21 @@ library function that takes a controller name accepts it::
 
     jaxforce.register_controller("mine", MyController())
     jaxforce.simulate(jaxforce.controller("mine"), ...)
+
+The ``jaxforce`` command runs in its own process, so it finds your controller as a
+plugin (:func:`load_plugins`, the first time a name is not found): a module named in
+the environment variable ``JAXFORCE_PLUGINS`` (comma-separated, imported; it calls
+``register_controller``), or an installed package's entry point in the group
+``jaxforce.controllers`` (its name is the controller's, its object the controller)::
+
+    JAXFORCE_PLUGINS=my_controllers jaxforce simulate --controller mine
 """
 
 from __future__ import annotations
+
+import importlib
+import os
+from importlib import metadata
 
 from ..validation import ParameterError
 from .base import Controller
@@ -50,14 +62,52 @@ def register(name: str, ctrl: Controller, *, overwrite: bool = False) -> None:
     _REGISTRY[key] = ctrl
 
 
+PLUGINS_ENV = "JAXFORCE_PLUGINS"
+ENTRY_POINTS = "jaxforce.controllers"
+_loaded: set[str] = set()
+
+
+def load_plugins() -> None:
+    """Import the modules of ``$JAXFORCE_PLUGINS`` and register the ``jaxforce.controllers`` entry points,
+    each once per process (a name already registered is left as it is).
+
+    Raises:
+      ParameterError: a plugin that cannot be imported or loaded, naming it and the error.
+    """
+    for mod in (m.strip() for m in os.environ.get(PLUGINS_ENV, "").split(",")):
+        if mod and mod not in _loaded:
+            _loaded.add(mod)
+            try:
+                importlib.import_module(mod)
+            except Exception as exc:
+                raise ParameterError(f"{PLUGINS_ENV}: module {mod!r} cannot be imported "
+                                     f"({type(exc).__name__}: {exc})") from None
+    for ep in metadata.entry_points(group=ENTRY_POINTS):
+        if f"ep:{ep.name}" in _loaded:
+            continue
+        _loaded.add(f"ep:{ep.name}")
+        try:
+            obj = ep.load()
+        except Exception as exc:
+            raise ParameterError(f"entry point {ep.name!r} ({ep.value}) of group {ENTRY_POINTS!r} cannot be loaded "
+                                 f"({type(exc).__name__}: {exc})") from None
+        if ep.name.lower() not in _REGISTRY:
+            register(ep.name, obj() if isinstance(obj, type) else obj)
+
+
 def controller(name: str) -> Controller:
-    """The controller registered as ``name`` (``proposed``, ``wo_smc``, ``pid_dob``, ``mfitsmc``, or yours)."""
+    """The controller registered as ``name`` (``proposed``, ``wo_smc``, ``pid_dob``, ``mfitsmc``, or yours,
+    registered in this process or found as a plugin: :func:`load_plugins`)."""
     key = ALIASES.get(name.lower(), name.lower()) if isinstance(name, str) else name
     if key not in _REGISTRY:
-        raise ParameterError(f"controller {name!r} is unknown; allowed: {sorted(_REGISTRY)}")
+        load_plugins()
+    if key not in _REGISTRY:
+        raise ParameterError(f"controller {name!r} is unknown; allowed: {sorted(_REGISTRY)} (your own: "
+                             f"register_controller, or a plugin module in ${PLUGINS_ENV})")
     return _REGISTRY[key]
 
 
 def controller_names() -> list[str]:
-    """The registered names, sorted."""
+    """The registered names, plugins included, sorted."""
+    load_plugins()
     return sorted(_REGISTRY)

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from ..analysis.status import StatusThresholds, thresholds_from
+from ..plotting import check_dpi
 from ..validation import ParameterError, check_choice, check_int, check_range
 from .design import Axis, Range, count, number
 from .targets import canonical
@@ -97,6 +98,10 @@ class SweepConfig:
 
     def __post_init__(self):
         w = "SweepConfig"
+        for name in ("controllers", "formats", "heatmap", "grid", "ranges", "params_files"):
+            v = getattr(self, name)
+            if isinstance(v, str):  # would be read character by character
+                raise ParameterError(f"{w}.{name} = {v!r} is a string; allowed: a list, e.g. [{v!r}]")
         for name, lo, hi, lo_open in _NUMBERS:
             v = number(f"{w}.{name}", getattr(self, name))
             check_range(w, name, v, lo, hi, lo_open=lo_open, hi_open=name == "cvar_alpha")
@@ -107,7 +112,7 @@ class SweepConfig:
             check_range(w, "memory_limit", number(f"{w}.memory_limit", self.memory_limit), 0.0, lo_open=True)
         check_int(w, "chunk_size", self.chunk_size, 1, 10**7)
         check_int(w, "seed", self.seed, 0, 2**31 - 1)
-        check_int(w, "dpi", self.dpi, 10, 2400)
+        check_dpi(self.dpi, w)
         check_choice(w, "dtype", self.dtype, ("float32", "float64"))
         check_choice(w, "too_large", self.too_large, ("shrink", "refuse"))
         check_choice(w, "metric", self.metric, METRIC_FIELDS)
@@ -125,6 +130,12 @@ class SweepConfig:
             object.__setattr__(self, "heatmap", tuple(canonical(h) for h in self.heatmap))
         for name in ("grid", "ranges", "controllers", "params_files", "formats"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
+        given: dict[str, str] = {}
+        for name, path in self.params_files:
+            if name in given and given[name] != path:
+                raise ParameterError(f"{w}.params_files: controller {name!r} has two parameter files, "
+                                     f"{given[name]!r} and {path!r}; allowed: one per controller")
+            given[name] = path
 
     def as_dict(self) -> dict:
         """Plain JSON-able view (for manifests)."""

@@ -131,7 +131,10 @@ def parse_axis(text: str) -> Axis:
     form = "PATH=LO:HI:N[:log] or PATH=V1,V2,..."
     name, parts, log = _split(text, "--grid", form)
     if len(parts) == 1:
-        vals = [v.strip() for v in parts[0].split(",") if v.strip()]
+        vals = [v.strip() for v in parts[0].split(",")]
+        if "" in vals and any(vals):  # a typo such as 1.2,,1.9 (no value at all: the empty-axis error below)
+            raise ParameterError(f"--grid {text!r}: an empty value in the list; expected {form}")
+        vals = [v for v in vals if v]
         return Axis(name, tuple(number(f"--grid {name} value", v, text=True) for v in vals), log)
     if len(parts) != 3:
         raise ParameterError(f"--grid {text!r}: expected {form}")

@@ -250,3 +250,55 @@ def test_module_tools_give_usage_errors_in_one_line(module, capsys, monkeypatch)
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"python -m {module}: error: "), err
     assert "--no-such-flag" in err[0] or "required" in err[0], err
+
+
+@pytest.mark.parametrize("argv, field", [
+    (["simulate", "--out", ""], "--out"),
+    (["simulate", "--params", ""], "--params"),  # used to run the default gains
+    (["sweep", "--config", ""], "--config"),  # used to be ignored
+    (["experiment", "table1", "--controllers", ""], "--controllers"),  # used to run all four
+    (["export", "--params", " "], "--params"),
+])
+def test_empty_option_values(capsys, argv, field):
+    assert "an empty value" in clear_error(capsys, argv, field)
+
+
+def test_empty_value_in_a_grid_list(tmp_path, capsys):
+    clear_error(capsys, ["sweep", "--grid", "membrane.nu=1.2,,1.9", "--out", str(tmp_path / "s")], "an empty value")
+
+
+def test_files_that_are_not_text_or_not_files(tmp_path, capsys):
+    binary = tmp_path / "b.json"
+    binary.write_bytes(b"\xff\xfe\x00\x81{}")
+    assert "not UTF-8" in clear_error(capsys, sim(tmp_path, "--membrane", str(binary)), "b.json")
+    assert "not UTF-8" in clear_error(capsys, sim(tmp_path, "--params", str(binary)), "b.json")
+    assert "not UTF-8" in clear_error(capsys, ["export", "--params", str(binary)], "b.json")
+    toml = tmp_path / "b.toml"
+    toml.write_bytes(b"\xff\xfe\x00\x81")
+    assert "not UTF-8" in clear_error(capsys, ["sweep", "--config", str(toml), "--out", str(tmp_path / "s")], "b.toml")
+    folder = tmp_path / "m.json"
+    folder.mkdir()
+    assert "is a folder" in clear_error(capsys, sim(tmp_path, "--membrane", str(folder)), "m.json")
+    assert "is a folder" in clear_error(capsys, sim(tmp_path, "--membrane", str(tmp_path)), str(tmp_path))
+    (tmp_path / "soft").write_text("{}")
+    assert "no .json, .toml or .yaml suffix" in clear_error(capsys, sim(tmp_path, "--membrane", str(tmp_path / "soft")),
+                                                           "soft")
+
+
+def test_sweep_one_parameter_file_per_controller(tmp_path, capsys, files):
+    good, _ = files
+    other = tmp_path / "other.json"
+    p = jf.controller("proposed").default_params()
+    save_params(other, "proposed", p.replace(gains=p.gains.replace(mu=5.0)))
+    line = clear_error(capsys, ["sweep", "--params", str(good), "--params", f"proposed={other}", "--grid",
+                                "membrane.nu=1.4,1.5", "--out", str(tmp_path / "s")], "two parameter files")
+    assert "good.json" in line and "other.json" in line  # the second used to replace the first silently
+
+
+@pytest.mark.parametrize("key, value", [("controllers", '"proposed"'), ("formats", '"png"'),
+                                        ("heatmap", '"membrane.nu"')])
+def test_sweep_config_string_for_a_list(tmp_path, capsys, key, value):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f'{key} = {value}\n[grid]\n"membrane.nu" = [1.4, 1.5, 2]\n')
+    assert "is a string; allowed: a list" in clear_error(capsys, ["sweep", "--config", str(cfg), "--out",
+                                                                  str(tmp_path / "s")], key)

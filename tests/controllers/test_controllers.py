@@ -2,6 +2,8 @@
 
 import jax
 import jax.numpy as jnp
+import json
+
 import numpy as np
 import pytest
 
@@ -146,3 +148,78 @@ def test_bad_controller_params():
         jf.SMCParams(theta=0.0)
     with pytest.raises(jf.ParameterError, match="LearningParams.b_hat"):
         jf.LearningParams(b_hat=float("nan"))
+
+
+PLUGIN = '''
+import dataclasses
+import jax.numpy as jnp
+import jaxforce as jf
+
+
+@dataclasses.dataclass(frozen=True)
+class Proportional:  # u = kp e
+    name: str = "{name}"
+
+    def default_params(self):
+        return {{"kp": jnp.asarray(30.0)}}
+
+    def check(self, params):
+        pass
+
+    def init(self, params):
+        return jnp.zeros(())
+
+    def step(self, params, state, meas, ref, Ts):
+        u = params["kp"] * (ref.F_d - meas.F)
+        return u, state, jf.controllers.make_aux(meas.F, u_F=u)
+
+{register}
+'''
+
+
+def test_the_cli_finds_a_plugin_controller(tmp_path, monkeypatch, capsys):
+    """`jaxforce` runs in its own process: a controller registered in a user's script is not there, so
+    it is found through $JAXFORCE_PLUGINS (a module that registers it) or an entry point."""
+    import importlib.metadata
+
+    from jaxforce.cli import main
+    from jaxforce.controllers import registry
+
+    (tmp_path / "jf_plugin_test.py").write_text(PLUGIN.format(
+        name="plugin_p", register='jf.register_controller("plugin_p", Proportional())'))
+    (tmp_path / "jf_plugin_ep.py").write_text(PLUGIN.format(name="plugin_ep", register=""))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv(registry.PLUGINS_ENV, "jf_plugin_test")
+
+    class EP:  # what importlib.metadata.entry_points(group=...) yields for an installed package
+        name, value = "plugin_ep", "jf_plugin_ep:Proportional"
+
+        def load(self):
+            import jf_plugin_ep
+
+            return jf_plugin_ep.Proportional
+
+    real = importlib.metadata.entry_points
+    monkeypatch.setattr(registry.metadata, "entry_points",
+                        lambda group=None, **kw: [EP()] if group == registry.ENTRY_POINTS else real(group=group, **kw))
+    try:
+        for name in ("plugin_p", "plugin_ep"):
+            assert main(["simulate", "--controller", name, "--duration", "0.05", "--no-plot",
+                         "--out", str(tmp_path / name)]) in (0, 1)
+            out = capsys.readouterr().out
+            assert f"{name} | default world" in out
+            # a P controller keeps a steady-state error: its loop never reaches F0, and the report says
+            # that the radius it prints there is the certificate's penalty, not an eigenvalue
+            assert "(not reached: penalty, not an eigenvalue)" in out
+            stab = json.loads((tmp_path / name / "metrics.json").read_text())["stability"]
+            assert stab["loop_settled"] and not any(stab["loop_settled"].values())
+        # a plugin that does not import is bad input, named
+        registry._loaded.discard("jf_plugin_test")
+        monkeypatch.setenv(registry.PLUGINS_ENV, "jf_no_such_plugin")
+        assert main(["simulate", "--controller", "nobody", "--out", str(tmp_path / "x")]) == 2
+        err = capsys.readouterr().err
+        assert "JAXFORCE_PLUGINS: module 'jf_no_such_plugin' cannot be imported" in err and err.count("\n") == 1
+    finally:
+        for k in ("plugin_p", "plugin_ep"):
+            registry._REGISTRY.pop(k, None)
+        registry._loaded.clear()
