@@ -53,12 +53,14 @@ def _threshold_label(metric: str, value: float) -> str:
     return f"pass threshold ({value:g}{f' {lab.unit}' if lab and lab.unit != '-' else ''})"
 
 
-def _axis_cells(v: np.ndarray, log: bool, bins: int, nticks: int = _YTICKS):
-    """``(edges, index of each value, tick positions, tick labels, scale)`` of one axis (at most ``nticks`` + 1 ticks)."""
+def _axis_cells(v: np.ndarray, log: bool, bins: int, nticks: int = _YTICKS, sampled: bool = False):
+    """``(edges, index of each value, tick positions, tick labels, scale)`` of one axis (at most ``nticks`` + 1
+    ticks): cell by cell for a grid axis of at most :data:`_GRID_MAX` values, else (and always for a
+    ``sampled`` axis, whose every point has its own value) ``bins`` bins on the value scale."""
     from matplotlib.ticker import MaxNLocator
 
     u = np.unique(v)
-    if len(u) <= _GRID_MAX:
+    if len(u) <= _GRID_MAX and not sampled:
         ticks = MaxNLocator(nticks, integer=True).tick_values(0, len(u) - 1).astype(int)
         ticks = ticks[(ticks >= 0) & (ticks < len(u))]
         return np.arange(len(u) + 1) - 0.5, np.searchsorted(u, v), ticks, [f"{x:.3g}" for x in u[ticks]], "linear"
@@ -106,21 +108,23 @@ def _pyplot():
 
 def plot_heatmap(table: dict[str, np.ndarray], metric: str, x: str, y: str, path_stem: str | os.PathLike, *,
                  log: tuple[bool, bool] = (False, False), threshold: float | None = None,
-                 formats: Sequence[str] = ("png",), dpi: int = 150, bins: int = 24) -> list[Path]:
+                 formats: Sequence[str] = ("png",), dpi: int = 150, bins: int = 24,
+                 sampled: tuple[bool, bool] = (False, False)) -> list[Path]:
     """Heatmap of ``metric`` over ``x`` and ``y``, one panel per controller, shared colour scale.
 
     A cell is the mean over its runs with metrics (other axes and seeds
-    averaged). Returns the files written (``path_stem`` + ``.png``, ...).
+    averaged); ``sampled`` axes (random / LHS) are binned into ``bins`` bins.
+    Returns the files written (``path_stem`` + ``.png``, ...).
     """
-    from matplotlib.ticker import MaxNLocator
+    from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator, NullFormatter
 
     from .status import is_diverged
 
     plt = _pyplot()
     ctrls = controllers_of(table)
     sc = labels.scale(metric)
-    xa = _axis_cells(table[x], log[0], bins, _XTICKS)
-    ya = _axis_cells(table[y], log[1], bins, _YTICKS)
+    xa = _axis_cells(table[x], log[0], bins, _XTICKS, sampled[0])
+    ya = _axis_cells(table[y], log[1], bins, _YTICKS, sampled[1])
     shape = (len(xa[0]) - 1, len(ya[0]) - 1)
     panels = []
     for c in ctrls:
@@ -156,6 +160,10 @@ def plot_heatmap(table: dict[str, np.ndarray], metric: str, x: str, y: str, path
                                              if axis is ax.xaxis else {}))
             elif a[4] == "linear":
                 axis.set_major_locator(MaxNLocator(n))
+            else:  # log: 1, 2, 5 per decade labelled as the grid axes are, unlabelled minor ticks
+                axis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+                axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.3g}"))
+                axis.set_minor_formatter(NullFormatter())
         ax.set_title(c)
         ax.set_xlabel(labels.label(x))
     axs[0][0].set_ylabel(labels.label(y))
@@ -233,8 +241,11 @@ def plot_sweep(table: dict[str, np.ndarray], p, out: Path) -> list[Path]:
     is_log = lambda n: n in p.design.names and p.design.log[p.design.names.index(n)]
     kw = dict(threshold=cfg.threshold if metric == cfg.metric else None, formats=cfg.formats, dpi=cfg.dpi)
     if len(axes) == 2:
+        sampled = tuple(n in {r.name for r in cfg.ranges} for n in axes)
+        # about two points per cell where an axis is sampled: 6 x 6 bins for 64 points, 24 x 24 from 1152
+        bins = int(np.clip(np.sqrt(p.design.n / 2), 4, 24)) if any(sampled) else 24
         return plot_heatmap(table, metric, axes[0], axes[1], out / f"heatmap_{metric}", log=(is_log(axes[0]),
-                            is_log(axes[1])), **kw)
+                            is_log(axes[1])), bins=bins, sampled=sampled, **kw)
     if len(axes) == 1:
         return plot_lines(table, metric, axes[0], out / f"lines_{metric}", log=is_log(axes[0]), **kw)
     return []

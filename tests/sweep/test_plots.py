@@ -105,3 +105,14 @@ def test_no_threshold_contour_around_lone_cells(monkeypatch):
     fig, _ = _drawn_heatmap(monkeypatch, _lhs_table(), "membrane.lam", "membrane.a_hc", threshold=0.02)
     assert not any(len(p.vertices) for c in fig.axes[0].collections if hasattr(c, "levels") for p in c.get_paths())
     assert not any("pass threshold" in t.get_text() for leg in fig.legends for t in leg.get_texts())
+
+
+def test_sampled_axes_are_binned_however_few_their_points():
+    """An LHS of 64 points has 64 distinct values per axis; drawn cell by cell, as a grid axis of 64 values
+    is, its heatmap was a sparse diagonal of one-point cells in a grey field."""
+    from jaxforce.sweep.plots import _axis_cells
+
+    v = np.exp(np.random.default_rng(0).uniform(np.log(5e3), np.log(1e5), 64))
+    edges, idx, ticks, _, scale = _axis_cells(v, True, 6, sampled=True)
+    assert len(edges) == 7 and ticks is None and scale == "log" and set(idx) <= set(range(6))
+    assert len(_axis_cells(v, True, 6)[0]) == 65  # a grid axis of the same values: one cell per value
