@@ -54,7 +54,13 @@ class Reference:
 
 
 def sinusoid(freq: float = 0.5, peak: float = 0.2, offset: float = 0.0) -> Reference:
-    """The paper's reference ``offset + peak/2 (1 - cos(2 pi f t))``."""
+    """The paper's reference ``offset + peak/2 (1 - cos(2 pi f t))``, N.
+
+    Args:
+      freq: ``f``, Hz.
+      peak: the largest force above ``offset``, N (the paper's 0.2 N).
+      offset: a preload ``F_pre`` added everywhere, N.
+    """
     return Reference(peak=peak, freq=freq, offset=offset, kind="sinusoid")
 
 

@@ -89,11 +89,11 @@ class Trajectory(NamedTuple):
       u: commanded control signal ``u_k``, V.
       u_applied: signal applied over ``[t_k, t_k + Ts)`` (after the delay, before ``q``), V.
       u_F, u_NN, u_s: parts of ``u_k``, V.
-      s: sliding variable ``e^T P B``.
+      s: sliding variable ``e^T P B`` (mixed units: :class:`~jaxforce.controllers.base.ControlAux`).
       rho_hat: adaptive SMC gain, V.
       w_norm: RBFNN weight norm, V.
-      V: ``e^T P e / 2``.
-      e_norm: ``||[e_F, int e_F]||``.
+      V: ``e^T P e / 2`` (mixed units, as ``s``).
+      e_norm: ``||[e_F, int e_F]||`` over the numbers in N and N s.
       u_n_star: ideal nonlinear input ``u_n*`` of eq. 12 from the true state, V.
     """
 

@@ -82,7 +82,10 @@ def from_accumulators(acc: Accumulators) -> Metrics:
 
 
 def metrics(result: SimResult) -> Metrics:
-    """Metrics of a :class:`~jaxforce.simulate.SimResult`."""
+    """The :class:`Metrics` of a :class:`~jaxforce.simulate.SimResult` (RMSE, MAE, MaxAE in N, effort sums
+    in V, shares and Theorem 1 fractions; the fields' docstrings give each unit), computed from the scan's
+    accumulators alone, so it works with ``SimOptions(record=False)`` and under ``vmap`` / ``grad``.
+    A diverged run's metrics cover the steps before its divergence (see ``SimResult.status``)."""
     return from_accumulators(result.acc)
 
 

@@ -47,11 +47,13 @@ class ControlAux(NamedTuple):
       u_F: feedforward-feedback part, V (eq. 13).
       u_NN: RBFNN part, V (eq. 18).
       u_s: sliding-mode part, V (eq. 25).
-      s: sliding variable ``e^T P B`` (eq. 25), V^-1 N^2 s-ish units; see docs.
+      s: sliding variable ``e^T P B`` (eq. 25). No single physical unit: ``e = [e_F, int e_F]``
+        mixes N and N s, and ``Q`` (hence ``P``) is given as plain numbers, as in the paper; the
+        laws use ``sign(s)`` and ``rho |s|`` (eq. 28).
       rho_hat: adaptive SMC gain, V (eq. 28).
       w_norm: Euclidean norm of the RBFNN weights, V.
-      V: ``e^T P e / 2`` with ``e = [e_F, int e_F]`` (eq. 30, first term).
-      e_norm: ``||e||`` with the same ``e``.
+      V: ``e^T P e / 2`` with ``e = [e_F, int e_F]`` (eq. 30, first term); mixed units, as ``s``.
+      e_norm: ``||e||`` with the same ``e``, taken over its numbers (N and N s).
     """
 
     u_F: Array

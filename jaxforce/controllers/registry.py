@@ -97,7 +97,11 @@ def load_plugins() -> None:
 
 def controller(name: str) -> Controller:
     """The controller registered as ``name`` (``proposed``, ``wo_smc``, ``pid_dob``, ``mfitsmc``, or yours,
-    registered in this process or found as a plugin: :func:`load_plugins`)."""
+    registered in this process or found as a plugin: :func:`load_plugins`), case-insensitive.
+
+    Raises:
+      ParameterError: an unknown name (listing the known ones), or a plugin that cannot be loaded.
+    """
     key = ALIASES.get(name.lower(), name.lower()) if isinstance(name, str) else name
     if key not in _REGISTRY:
         load_plugins()
