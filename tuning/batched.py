@@ -25,7 +25,7 @@ from jaxforce import ParameterError
 from jaxforce.sweep import PHYSICAL_LIMITS
 from jaxforce.validation import check_range
 
-from .config import ScenarioConfig, TuneConfig, build_reparam, start_params
+from .config import ScenarioConfig, TuneConfig, check, start_params
 from .objective import Scenarios, build_scenarios, make_objective
 from .optimize import BatchedTuner, Tuner
 
@@ -68,8 +68,9 @@ def tune_batched(cfg: TuneConfig, problems: Sequence[Any], *, seeds: Sequence[in
     """Tune one parameter set per problem, all problems at once.
 
     Args:
-      cfg: a checked config (its controller, tuned parameters, objective and optimizer; its
-        training set gives the frequencies, plant variations and seeds of a membrane problem).
+      cfg: a config (its controller, tuned parameters, objective and optimizer; its training set
+        gives the frequencies, plant variations and seeds of a membrane problem), checked again here
+        by :func:`tuning.config.check` (its baseline budget excepted): ParameterError before any compile.
       problems: membranes ``(lam, gamma, nu)`` or :class:`Scenarios` batches of equal size.
       seeds: one run seed per problem (default: ``cfg.seed`` for every problem, so a problem's
         result does not depend on which batch it is tuned in).
@@ -82,6 +83,7 @@ def tune_batched(cfg: TuneConfig, problems: Sequence[Any], *, seeds: Sequence[in
     """
     from . import certify as cert
 
+    rp = check(cfg, baseline=False)  # as the CLI checks it (a dataclasses.replace skips from_dict); no baseline runs
     if not len(problems):
         raise ParameterError("tune_batched: the list of problems is empty; allowed: at least one problem")
     trains = [_as_problem(cfg, p) for p in problems]
@@ -89,7 +91,6 @@ def tune_batched(cfg: TuneConfig, problems: Sequence[Any], *, seeds: Sequence[in
     if len(seeds) != len(trains):
         raise ParameterError(f"tune_batched: {len(seeds)} seeds for {len(trains)} problems; allowed: one per problem")
     ctrl, _ = start_params(cfg)
-    rp = build_reparam(cfg)
     obj = make_objective(ctrl, rp, cfg.train, cfg.objective, checkpoint=True,
                          radius_max=cfg.optimizer.radius_max)
     tuner = Tuner(obj, trains[0], cfg.optimizer, cfg.seed)

@@ -94,11 +94,12 @@ def run(args) -> int:
     from . import config
 
     check_flags(args)
-    cfg = config.load(args.config, _overrides(args))  # every check, before any compile
+    # every check, before any compile; --per-scenario and --check-grad run no baseline, so its budget is not checked
+    cfg = config.load(args.config, _overrides(args), baseline=not (args.per_scenario or args.check_grad))
     import jax
 
     jax.config.update("jax_enable_x64", cfg.dtype == "float64")
-    from . import gradcheck, pipeline
+    from . import gradcheck, pipeline, report
 
     if args.check_grad:
         if cfg.dtype != "float64":
@@ -134,14 +135,8 @@ def run(args) -> int:
         return 0
     c = rep["certification"]
     log = sys.stderr if args.json else sys.stdout
-    for which in [w for w in ("start", "tuned", "baseline") if w in c]:
-        for sname, sset in c[which]["sets"].items():
-            sp = sset["spread"]
-            print(f"{which:>6} {sname:>8}: loss {sset['loss']:.4g}  RMSE {1e3 * sp['rmse']['mean']:.3f} mN  "
-                  f"MaxAE {1e3 * sp['maxae']['mean']:.3f} mN (worst {1e3 * sp['maxae_worst']['mean']:.3f})  "
-                  f"worst radius {sset['radius']['max']:.4f}  certified {c[which].get('certified')}", file=log)
-    if str(rep.get("picked", "")).startswith("start"):
-        print("gradient tuner: no iterate passed the stability certificate; its point is the START point", file=log)
+    for line in report.console_lines(rep):
+        print(line, file=log)
     print(f"recommended (best_params.json): {rep['recommended']}", file=log)
     if (rep.get("gradient_spikes") or {}).get("hint"):
         print(rep["gradient_spikes"]["hint"], file=log)
@@ -151,7 +146,7 @@ def run(args) -> int:
     if args.json:
         summary = {"out": out, "recommended": rep["recommended"], "picked": rep.get("picked"),
                    "total_s": round(rep["timing"]["total_s"], 1),
-                   "points": {w: {"certified": c[w].get("certified"),
+                   "points": {w: {"certified": c[w].get("certified"), "passes": c[w].get("passes"),
                                   "sets": {n: {"loss": v["loss"], "worst_radius": v["radius"]["max"],
                                                "rmse_mean": v["spread"]["rmse"]["mean"],
                                                "maxae_mean": v["spread"]["maxae"]["mean"],

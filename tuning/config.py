@@ -10,8 +10,8 @@ Layout of a config file (every table optional except ``[tune]``)::
 
     [tune]                       # which leaves, by dotted path (see tuning.reparam)
     params = ["gains.mu", "gains.alpha", "rbf.kappa"]
-    [tune.bounds]                # optional [lo, hi] per parameter
-    "gains.alpha" = [1e-3, 0.1]
+    [tune.bounds]                # optional [lo, hi] per parameter, each a number or an array
+    "gains.alpha" = [1e-3, 0.1]  # broadcastable to the parameter (rbf.centres: inside rbf_box)
     [tune.transforms]            # optional: auto | log | shifted_log | identity
     "rbf.centres" = "identity"
 
@@ -20,6 +20,9 @@ Layout of a config file (every table optional except ``[tune]``)::
     [optimizer]                  # see OptimizerConfig
     [baseline]                   # see BaselineConfig
     [output]                     # dir, checkpoint_every
+
+A field whose default is a list must be a TOML array: a string (``params = "gains.mu"``) or a number
+is refused, never split into characters.
 """
 
 from __future__ import annotations
@@ -53,6 +56,55 @@ def _choice(where: str, name: str, v: Any, choices: tuple[str, ...]) -> None:
         raise ParameterError(f"{where}.{name} = {v!r} is not one of {list(choices)}")
 
 
+def _check_list(where: str, name: str, v: Any) -> None:
+    """A field that must be a list (a TOML array): a string or a scalar is refused, not split or iterated."""
+    if not isinstance(v, (list, tuple)):
+        raise ParameterError(f"{where}.{name} = {v!r} must be a list (a TOML array, e.g. [a, b]); "
+                             f"allowed: a list, not a {type(v).__name__}")
+
+
+def _check_list_fields(obj: Any, where: str) -> None:
+    """Every field of dataclass ``obj`` whose default is a tuple holds a list or tuple (:func:`_check_list`)."""
+    for f in dataclasses.fields(obj):
+        if isinstance(f.default, tuple):
+            _check_list(where, f.name, getattr(obj, f.name))
+
+
+def _is_number_tree(v: Any) -> bool:
+    """A number (not a bool) or a (nested) list of numbers."""
+    if isinstance(v, (list, tuple)):
+        return all(_is_number_tree(x) for x in v)
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def bound_value(name: str, side: str, v: Any) -> float | list:
+    """One side (``lo`` or ``hi``) of ``tune.bounds.<name>``: a finite number, or a (nested) list of finite
+    numbers (an array bound, broadcast against the parameter; checked in :func:`build_reparam`). Units:
+    those of the parameter."""
+    a = None
+    if _is_number_tree(v):
+        try:
+            a = np.asarray(v, dtype=float)
+        except ValueError:  # ragged nested lists
+            a = None
+    if a is None or not a.size or not np.all(np.isfinite(a)):
+        raise ParameterError(f"tune.bounds.{name}: {side} = {v!r}; allowed: a finite number or a rectangular "
+                             "(nested) list of finite numbers broadcastable to the parameter")
+    return float(a) if a.ndim == 0 else a.tolist()
+
+
+def check_bound_shape(name: str, side: str, bound: Any, shape: tuple) -> None:
+    """An array bound broadcasts to the parameter's ``shape`` (without growing it)."""
+    bs = np.shape(bound)
+    try:
+        ok = np.broadcast_shapes(bs, shape) == tuple(shape)
+    except ValueError:
+        ok = False
+    if not ok:
+        raise ParameterError(f"tune.bounds.{name}: {side} has shape {bs}; allowed: a number or an array "
+                             f"broadcastable to the parameter's shape {tuple(shape)}")
+
+
 @dataclasses.dataclass(frozen=True)
 class ScenarioConfig:
     """A set of scenarios: the product freqs x membranes x plant variations x seeds.
@@ -83,6 +135,7 @@ class ScenarioConfig:
     seeds: tuple[int, ...] = (0,)
 
     def check(self, where: str) -> None:
+        _check_list_fields(self, where)
         _choice(where, "world", self.world, tuple(jaxforce.WORLD_PRESETS))
         for m in self.membranes:
             _choice(where, "membranes", m, tuple(jaxforce.MEMBRANES))
@@ -171,6 +224,7 @@ class ObjectiveConfig:
 
     def check(self) -> None:
         w = "objective"
+        _check_list_fields(self, w)
         for n in ("w_rmse", "w_maxae", "w_effort", "w_tv", "w_overshoot"):
             _check_pos(w, n, getattr(self, n), allow_zero=True)
         _choice(w, "maxae", self.maxae, ("hard", "pnorm"))
@@ -293,6 +347,7 @@ class OptimizerConfig:
 
     def check(self) -> None:
         w = "optimizer"
+        _check_list_fields(self, w)
         _check_pos(w, "iterations", self.iterations, integer=True)
         _check_pos(w, "lr", self.lr)
         _choice(w, "schedule", self.schedule, ("constant", "cosine", "exponential"))
@@ -418,7 +473,7 @@ class BaselineConfig:
       method: ``cmaes`` (pycma's ``cma.CMAEvolutionStrategy``, standard settings), ``random``
         (Gaussian samples around the best point so far) or ``none``.
       popsize: candidates per generation (each costs one batch of simulations); 0: pycma's
-        default ``4 + floor(3 ln n)`` for ``n`` tuned scalars.
+        default ``4 + floor(3 ln n)`` for ``n`` tuned scalars; ``cmaes`` needs 0 or >= 2.
       sigma0: initial step size in ``z`` (log space: 0.3 = about 35 %).
       budget: simulations (scenario runs) the baseline may use; 0: as many as the gradient
         tuner's run costs (``iterations x optimizer.sims_per_step``). Never exceeded: the baseline
@@ -433,6 +488,9 @@ class BaselineConfig:
     def check(self) -> None:
         _choice("baseline", "method", self.method, ("cmaes", "random", "none"))
         _check_pos("baseline", "popsize", self.popsize, integer=True, allow_zero=True)
+        if self.method == "cmaes" and self.popsize == 1:  # pycma: "number of weights must be >= 2"
+            raise ParameterError(f"baseline.popsize = {self.popsize!r} is too small for cmaes; allowed: 0 "
+                                 "(pycma's default 4 + floor(3 ln n)) or an integer >= 2")
         _check_pos("baseline", "sigma0", self.sigma0)
         _check_pos("baseline", "budget", self.budget, integer=True, allow_zero=True)
 
@@ -469,8 +527,9 @@ class TuneConfig:
             if n in self.bounds:
                 b = self.bounds[n]
                 if not (isinstance(b, (list, tuple)) and len(b) == 2):
-                    raise ParameterError(f"tune.bounds.{n} = {b!r} must be a pair [lo, hi]")
-                e["lo"], e["hi"] = float(b[0]), float(b[1])
+                    raise ParameterError(f"tune.bounds.{n} = {b!r} must be a pair [lo, hi] (each a number or an "
+                                         "array broadcastable to the parameter)")
+                e["lo"], e["hi"] = bound_value(n, "lo", b[0]), bound_value(n, "hi", b[1])
             out.append(e)
         for table in ("bounds", "transforms"):
             extra = sorted(set(getattr(self, table)) - set(self.params))
@@ -499,6 +558,22 @@ class TuneConfig:
         return self.baseline.population(n_scalars) * self.batch_size()
 
 
+def _tup(v: Any, nested: bool = False) -> Any:
+    """A TOML array as a tuple (``nested``: its array elements too); anything else unchanged, for the checks
+    to refuse (a string is never split into characters)."""
+    if not isinstance(v, list):
+        return v
+    return tuple(tuple(x) if nested and isinstance(x, list) else x for x in v)
+
+
+def _table(where: str, name: str, v: Any) -> dict:
+    """A TOML table (a dict), copied; anything else is refused."""
+    if not isinstance(v, dict):
+        raise ParameterError(f"{where}.{name} = {v!r} must be a table ([{where}.{name}]: one key per parameter); "
+                             f"allowed: a table, not a {type(v).__name__}")
+    return dict(v)
+
+
 def _sub(cls, data: Any, where: str, default=None):
     if data is None:
         return default if default is not None else cls()
@@ -509,7 +584,7 @@ def _sub(cls, data: Any, where: str, default=None):
     if unknown:
         raise ParameterError(f"[{where}]: unknown key(s) {unknown}; allowed: {sorted(fields)}")
     base = default if default is not None else cls()
-    kw = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+    kw = {k: _tup(v) for k, v in data.items()}
     return dataclasses.replace(base, **kw)
 
 
@@ -522,8 +597,9 @@ def _located(path):
     return str(locate(path)) if isinstance(path, str) and path else path
 
 
-def from_dict(data: dict) -> TuneConfig:
-    """Build and check a :class:`TuneConfig` (raises :class:`jaxforce.ParameterError`)."""
+def from_dict(data: dict, *, baseline: bool = True) -> TuneConfig:
+    """Build and check a :class:`TuneConfig` (raises :class:`jaxforce.ParameterError`); ``baseline``: see
+    :func:`check`."""
     unknown = sorted(set(data) - _TOP)
     if unknown:
         raise ParameterError(f"config: unknown key(s) {unknown}; allowed: {sorted(_TOP)}")
@@ -544,10 +620,10 @@ def from_dict(data: dict) -> TuneConfig:
         dtype=data.get("dtype", d.dtype),
         controller=data.get("controller", d.controller),
         start_params=_located(data.get("start_params", d.start_params)),
-        params=tuple(tune.get("params", d.params)),
-        bounds=dict(tune.get("bounds", {})),
-        transforms=dict(tune.get("transforms", {})),
-        rbf_box=tuple(tuple(r) if isinstance(r, (list, tuple)) else r for r in tune.get("rbf_box", ())),
+        params=_tup(tune.get("params", d.params)),
+        bounds=_table("tune", "bounds", tune.get("bounds", {})),
+        transforms=_table("tune", "transforms", tune.get("transforms", {})),
+        rbf_box=_tup(tune.get("rbf_box", ()), nested=True),
         train=_sub(ScenarioConfig, data.get("train"), "train"),
         heldout=_sub(ScenarioConfig, data.get("heldout"), "heldout", d.heldout),
         objective=_sub(ObjectiveConfig, data.get("objective"), "objective"),
@@ -556,15 +632,27 @@ def from_dict(data: dict) -> TuneConfig:
         out_dir=out.get("dir", d.out_dir),
         checkpoint_every=out.get("checkpoint_every", d.checkpoint_every),
     )
-    check(cfg)
+    check(cfg, baseline=baseline)
     return cfg
 
 
-def check(cfg: TuneConfig) -> Reparam:
-    """Every Python-time check; returns the :class:`Reparam` (so unknown names fail here)."""
+def check(cfg: TuneConfig, *, baseline: bool = True) -> Reparam:
+    """Every Python-time check; returns the :class:`Reparam` (so unknown names fail here).
+
+    ``baseline=False`` where no baseline runs (``--per-scenario``, ``--check-grad``,
+    :func:`tuning.batched.tune_batched`): its budget is then not checked against one generation.
+    """
     if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or cfg.seed < 0:
         raise ParameterError(f"config.seed = {cfg.seed!r} must be an integer >= 0")
     _choice("config", "dtype", cfg.dtype, ("float32", "float64"))
+    _check_list("tune", "params", cfg.params)
+    for n in cfg.params:
+        if not isinstance(n, str):
+            raise ParameterError(f"tune.params: {n!r} must be a parameter path (a string, e.g. \"gains.mu\")")
+    if cfg.rbf_box != ():
+        _check_list("tune", "rbf_box", cfg.rbf_box)
+    for name in ("bounds", "transforms"):
+        _table("tune", name, getattr(cfg, name))
     cfg.train.check("train")
     cfg.heldout.check("heldout")
     cfg.objective.check()
@@ -574,7 +662,7 @@ def check(cfg: TuneConfig) -> Reparam:
     cfg.baseline.check()
     _check_pos("output", "checkpoint_every", cfg.checkpoint_every, integer=True)
     rp = build_reparam(cfg)
-    if cfg.baseline.method != "none":
+    if baseline and cfg.baseline.method != "none":
         from .baseline import generations
 
         field = "baseline.budget" if cfg.baseline.budget else "baseline.budget (0: the gradient tuner's simulations)"
@@ -632,14 +720,43 @@ def rbf_box(cfg: TuneConfig) -> tuple[np.ndarray, np.ndarray]:
     return a[0], a[1]
 
 
+# Leaves the tuner sets itself at every step, so tuning them would change nothing: path -> why.
+NOT_TUNABLE = {"smc.boundary": "the tuner overwrites it every step with the annealed SMC boundary layer "
+                               "(optimizer.boundary_start -> boundary_end) and certifies with boundary 0"}
+
+
+def check_tunable(path: str) -> None:
+    """Refuse a tuned path of :data:`NOT_TUNABLE`."""
+    if path in NOT_TUNABLE:
+        raise ParameterError(f"tune.params: {path!r} cannot be tuned: {NOT_TUNABLE[path]}; allowed: any other "
+                             "parameter (set optimizer.boundary_start/boundary_end for the boundary layer)")
+
+
+def check_centre_bounds(name: str, lo: Any, hi: Any, box_lo: np.ndarray, box_hi: np.ndarray, shape: tuple) -> None:
+    """User bounds of tuned RBF centres (normalised chi units) lie within the RBF input box, so no centre
+    can leave it (:func:`rbf_box`)."""
+    blo, bhi = (np.broadcast_to(np.asarray(b, dtype=float), shape) for b in (lo, hi))
+    out = (blo < box_lo) | (bhi > box_hi)
+    if np.any(out):
+        i = int(np.flatnonzero(np.any(out, axis=-1) if out.ndim == 2 else out)[0])
+        raise ParameterError(
+            f"tune.bounds.{name} lets centre {i} leave the RBF input box: bounds [{np.round(blo[i], 6).tolist()}, "
+            f"{np.round(bhi[i], 6).tolist()}]; allowed: within tune.rbf_box lo = {box_lo.tolist()}, "
+            f"hi = {box_hi.tolist()}")
+
+
 def build_reparam(cfg: TuneConfig) -> Reparam:
-    from .reparam import get_path, leaf_paths, resolve_path
+    from .reparam import get_path, resolve_path
 
     _, params = start_params(cfg)
     entries = cfg.param_entries()
-    paths = leaf_paths(params)
     for e in entries:
         path = resolve_path(params, e["name"])
+        check_tunable(path)
+        shape = np.shape(get_path(params, path))
+        for side in ("lo", "hi"):
+            if side in e:
+                check_bound_shape(e["name"], side, e[side], shape)
         if not path.endswith("centres"):
             continue
         lo, hi = rbf_box(cfg)
@@ -655,12 +772,14 @@ def build_reparam(cfg: TuneConfig) -> Reparam:
             e["lo"] = np.broadcast_to(lo, c.shape).tolist()
             e["hi"] = np.broadcast_to(hi, c.shape).tolist()
             e.setdefault("transform", "identity")
-    del paths
+        else:
+            check_centre_bounds(e["name"], e["lo"], e["hi"], lo, hi, c.shape)
     return Reparam.build(params, entries)
 
 
-def load(path: str | Path, overrides: dict | None = None) -> TuneConfig:
-    """Read a TOML config; ``overrides`` (nested dict) is merged on top (CLI flags)."""
+def load(path: str | Path, overrides: dict | None = None, *, baseline: bool = True) -> TuneConfig:
+    """Read a TOML config; ``overrides`` (nested dict) is merged on top (CLI flags); ``baseline=False``
+    where no baseline runs (:func:`check`)."""
     p = locate(path)
     data = read_mapping(p, "config")
     if isinstance(data.get("baseline"), dict):  # checked as written, even where --no-baseline replaces its method
@@ -670,4 +789,4 @@ def load(path: str | Path, overrides: dict | None = None) -> TuneConfig:
             data.setdefault(k, {}).update(v)
         else:
             data[k] = v
-    return from_dict(data)
+    return from_dict(data, baseline=baseline)

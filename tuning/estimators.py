@@ -61,9 +61,10 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from jaxforce import ParameterError
 from jaxforce.batch import vmap_runs
 
-from .config import DETERMINISTIC, OptimizerConfig
+from .config import DETERMINISTIC, ESTIMATORS, OptimizerConfig
 from .objective import Objective, Scenarios, _shift, smoothing_offsets, value_and_grad
 
 PER_SCENARIO = ("alpha_order", "zero_order", "trimmed")
@@ -71,7 +72,7 @@ PER_SCENARIO = ("alpha_order", "zero_order", "trimmed")
 
 def runs_per_scenario(cfg: OptimizerConfig) -> int:
     """Scenario runs one gradient estimate costs per scenario (the guard's: :func:`guard_runs_per_scenario`)."""
-    if cfg.estimator == "pathwise":
+    if known_estimator(cfg) == "pathwise":
         return 1
     if cfg.estimator == "windowed":  # the warm-start run ((K-1)/K of a run, counted as 1) + K windows (1 run)
         return 1 if int(cfg.windows) == 1 else 2
@@ -199,6 +200,14 @@ def _windowed(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, boun
     return f, per, g
 
 
+def known_estimator(cfg: OptimizerConfig) -> str:
+    """``cfg.estimator`` if it is one of :data:`tuning.config.ESTIMATORS`, else ParameterError (no fall-through)."""
+    if cfg.estimator not in ESTIMATORS:
+        raise ParameterError(f"optimizer.estimator = {cfg.estimator!r} is not a known gradient estimator; "
+                             f"allowed: {list(ESTIMATORS)}")
+    return cfg.estimator
+
+
 def estimate(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, boundary, dz: dict | None, sigma,
              forward: bool) -> tuple[Any, Any, dict, dict]:
     """``(batch loss, per-run metrics, gradient estimate, info)`` of estimator ``cfg.estimator`` at ``z``.
@@ -207,7 +216,7 @@ def estimate(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, bound
     objective). ``info`` holds diagnostics (``alpha_order``: mean first-order weight, fallback fraction;
     ``trimmed``: fraction of scenarios left out), each a scalar array (0 where not applicable).
     """
-    e, clip = cfg.estimator, cfg.scenario_clip
+    e, clip = known_estimator(cfg), cfg.scenario_clip
     zero = jnp.zeros((), jnp.result_type(float))
     info = {"alpha": zero, "fallback": zero, "trimmed": zero}
 
@@ -280,7 +289,7 @@ def estimate(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, bound
 
 def candidate_loss(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, boundary, dz: dict | None):
     """The batch loss at ``z`` on the same scenarios, noise and offsets as the estimate (the guard)."""
-    e = cfg.estimator
+    e = known_estimator(cfg)
     if e in DETERMINISTIC:  # windowed: its loss is the full objective's value
         return obj.loss(z, sc, boundary, dz)[0]
     fp, _ = _runs_values(obj, z, sc, boundary, dz)

@@ -48,6 +48,7 @@ class Setup:
     heldout_mems: Any
     tuner: Tuner
     eval_train: Any
+    violation: Any = None  # z -> the certificate's violation on the training worlds, in the run's dtype
 
 
 def setup(cfg: TuneConfig) -> Setup:
@@ -75,7 +76,7 @@ def setup(cfg: TuneConfig) -> Setup:
     tuner = Tuner(train_obj, train, cfg.optimizer, cfg.seed, eval_fn=eval_train,
                   violation=violation if use_cert else None)
     return Setup(cfg, ctrl, params0, rp, train_obj, heldout_obj, train, heldout, train_mems, heldout_mems,
-                 tuner, eval_train)
+                 tuner, eval_train, violation)
 
 
 def _scalar_values(rp, params) -> dict:
@@ -202,13 +203,16 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
     st = s.tuner.finish_eval(st)
     tune_s = time.perf_counter() - t0
     # Tuned point: the best (exact sign, full training set) of the final and the best-batch iterate among
-    # those that pass the stability certificate; the start point if neither does.
+    # those that pass the stability certificate on the training worlds; the start point if neither does.
+    # float32: the same rule on the float32 verdicts, which certify nothing (the report says so).
     cands = {"final": st.z, "best_batch": st.best_z}
     exact_loss = {k: s.eval_train(v) for k, v in cands.items()}
     x64 = bool(jax.config.jax_enable_x64)
-    certified = {k: (s.tuner.violation_at(v) == 0 if x64 else None) for k, v in cands.items()}
-    ok = [k for k in cands if (certified[k] or not x64) and math.isfinite(exact_loss[k])]
-    pick = min(ok, key=exact_loss.get) if ok else "start (no certified candidate)"
+    verdict = s.tuner.violation_at if x64 else s.violation
+    passes = {k: bool(verdict(v) == 0) for k, v in cands.items()}
+    certified = {k: (passes[k] if x64 else None) for k in cands}
+    ok = [k for k in cands if passes[k] and math.isfinite(exact_loss[k])]
+    pick = min(ok, key=exact_loss.get) if ok else NO_CANDIDATE[x64]
     z_tuned = cands[pick] if ok else z0
     p_tuned = cert.exact(s.reparam.to_params(z_tuned))
     p_start = cert.exact(s.params0)
@@ -230,26 +234,27 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
     if base_params is not None:
         certification["baseline"] = cert.certify(s.ctrl, base_params, world, sets)
     for c in certification.values():
-        # float32: not decidable, see the note in the report
-        c["certified"] = cert.record_certified(c, cfg.optimizer.radius_max) if x64 else None
+        c["passes"] = set_verdicts(c, cfg.optimizer.radius_max)
+        c["certified"] = c["passes"]["both"] if x64 else None  # float32 verdicts certify nothing (report note)
     if base_params is not None:
         comparison = _compare(st, b, s.eval_train(z0), tune_s, grad_cost_ratio, picked=pick,
                               returned_loss=exact_loss.get(pick, s.eval_train(z0)),
                               base_ok=certification["baseline"]["certified"] is not False,
                               grad_ok=certification["tuned"]["certified"],
                               grad_heldout=certification["tuned"]["sets"]["heldout"]["loss"],
-                              base_heldout=certification["baseline"]["sets"]["heldout"]["loss"])
+                              base_heldout=certification["baseline"]["sets"]["heldout"]["loss"],
+                              check="stability certificate" if x64 else "float32 check (nothing is certified)")
     stab_table = jaxforce.stability_report(s.ctrl, p_tuned, world).table()
     gc = None
     if grad_check and jax.config.jax_enable_x64:
         gc = check_grad(cfg)
     certify_s = time.perf_counter() - t2
 
-    # Recommended parameters: the certified point with the lowest exact training objective among the
-    # gradient tuner's, the baseline's and the start (held-out numbers are reported, never used to choose).
-    train_loss = {w: c["sets"]["train"]["loss"] for w, c in certification.items()}
-    usable = [w for w, c in certification.items() if (c["certified"] or not x64) and math.isfinite(train_loss[w])]
-    recommended = min(usable, key=train_loss.get) if usable else "start"
+    # Recommended parameters: of the points that pass the certificate on the training and the held-out
+    # worlds (float32: its float32 verdicts), the one with the lowest exact training objective among the
+    # gradient tuner's, the baseline's and the start; the start if none passes (held-out objectives are
+    # reported, never used to choose).
+    recommended, usable = recommend(certification)
     chosen = {"start": p_start, "tuned": p_tuned, "baseline": base_params}[recommended]
     save_params(out / "gradient_params.json", s.ctrl.name, p_tuned, Ts=s.train_obj.world.Ts, tuned_by="jaxforce tune (gradient, Adam)",
                 config=cfg.name, picked=pick)
@@ -275,16 +280,11 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
         "params_baseline": _scalar_values(s.reparam, base_params) if base_params is not None else None,
         "picked": pick,
         "recommended": recommended,
-        "certification_note": (None if usable else
-                               "No candidate (start, gradient tuner, baseline) passes the stability certificate on "
-                               "every training and held-out world: best_params.json is the START point, "
-                               "marked certified: false.") if x64 else (
-            "float32 run: the stability report is not reliable in float32 (Lyapunov residual above its 1e-6 "
-            "tolerance, sampled-loop radii ~1 from round-off); the points are NOT certified and the "
-            "recommendation uses the training objective alone. Re-check with `jaxforce simulate --params ...` "
-            "(float64)."),
+        "certification_note": certification_note(x64, bool(usable), cfg.optimizer.radius_max),
+        "radius_max": cfg.optimizer.radius_max,
         "exact_train_loss": {"start": s.eval_train(z0), **exact_loss},
         "candidates_certified": certified,
+        "candidates_pass": passes,
         "optimizer": {"iterations": st.iteration, "skipped": st.n_skipped, "sims": st.sims,
                       "traces": s.tuner.n_traces},
         "certification": certification,
@@ -305,6 +305,46 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
     report.write(rep, out)
     rd.mark_part("results", fp, [f for f in RESULT_FILES if (out / f).exists()])
     return rep
+
+
+NO_CANDIDATE = {True: "start (no certified candidate)", False: "start (no candidate passes the float32 check)"}
+"""``picked`` when no gradient iterate passes the certificate on the training worlds, by ``x64``."""
+
+
+def set_verdicts(record: dict, radius_max: float) -> dict:
+    """The certificate of a :func:`tuning.certify.certify` record per scenario set and on all of them:
+    ``{<set>: bool, ..., "both": bool}``; each set's verdict is the nominal report's verdicts and every
+    sampled-loop radius (dimensionless) of that set's worlds <= ``radius_max``. Computed in the run's dtype."""
+    out = {name: cert.certified(record["stability"], radius_max, [sset["radius"]])
+           for name, sset in record["sets"].items()}
+    out["both"] = cert.record_certified(record, radius_max)
+    return out
+
+
+def recommend(certification: dict) -> tuple[str, list]:
+    """``(recommended point, points that pass)``: of the points whose record passes on every set
+    (``record["passes"]["both"]``) with a finite training objective, the lowest training objective;
+    ``"start"`` when none passes."""
+    loss = {w: c["sets"]["train"]["loss"] for w, c in certification.items()}
+    usable = [w for w, c in certification.items() if c["passes"]["both"] and math.isfinite(loss[w])]
+    return (min(usable, key=loss.get) if usable else "start"), usable
+
+
+def certification_note(x64: bool, any_pass: bool, radius_max: float) -> str | None:
+    """The report's sentence on what was certified (None: a float64 run where some point is certified)."""
+    if x64:
+        return None if any_pass else (
+            "No candidate (start, gradient tuner, baseline) passes the stability certificate on every training "
+            "and held-out world: best_params.json is the START point, marked certified: false.")
+    rule = ("The recommendation is the point that passes them on every training and held-out world with the "
+            "lowest training objective" if any_pass else
+            "No candidate (start, gradient tuner, baseline) passes them on every training and held-out world: "
+            "best_params.json is the START point")
+    return ("float32 run: NOTHING IS CERTIFIED. The certificate's checks (nominal report, sampled-loop radii "
+            f"<= radius_max = {radius_max:g}) were evaluated in float32, where the radii agree with float64 to "
+            f"about 6 digits, and choose the points by the float64 rule. {rule}; marked certified: null. The "
+            "guard used the loss alone. Re-check in float64 (a float64 run, or `jaxforce simulate --params ...`) "
+            "before using a point.")
 
 
 # What a finished run writes next to its checkpoint (recorded in run.json: --force removes them).
@@ -328,7 +368,8 @@ def prepare_run(out_dir: str | Path, cfg: TuneConfig, *, force: bool = False, re
 
 def _compare(st, b: dict, start_loss: float, tune_s: float, ratio: float | None, *, picked: str = "final",
              returned_loss: float | None = None, base_ok: bool = True, grad_ok: bool | None = None,
-             grad_heldout: float | None = None, base_heldout: float | None = None) -> dict:
+             grad_heldout: float | None = None, base_heldout: float | None = None,
+             check: str = "stability certificate") -> dict:
     per_step = st.history[0]["sims"]  # the eval at iteration i is of the point before step i
     gs = [(r["iteration"] * per_step, r["eval_exact"]) for r in st.history if "eval_exact" in r]
     if not gs or gs[0][0] != 0:
@@ -346,7 +387,7 @@ def _compare(st, b: dict, start_loss: float, tune_s: float, ratio: float | None,
     if no_point:
         moved = (f"; its last iterate, uncertified, reached {gs[-1][1]:.4g}" if len(gs) > 1 and gs[-1][1] != start_loss
                  else "")
-        verdict = ("No gradient iterate passed the stability certificate: the gradient tuner returns the START point "
+        verdict = (f"No gradient iterate passed the {check}: the gradient tuner returns the START point "
                    f"(objective {start_loss:.4g}){moved}. The baseline ends at {b_final:.4g}. Target NOT met.")
     elif g_final < b_final and reach == 0:
         verdict = (f"At equal simulations the gradient tuner ends lower ({g_final:.4g} vs {b_final:.4g}); its start "

@@ -18,6 +18,76 @@ def _pm(d: dict, scale: float = 1e3) -> str:
     return f"{scale * d['mean']:.3f} ± {scale * d['std']:.3f}"
 
 
+def check_name(rep: dict) -> str:
+    """What a point's verdicts are: the ``certificate`` (float64) or the ``float32 check`` (the certificate's
+    checks evaluated in float32, which certify nothing)."""
+    return "certificate" if rep.get("dtype", "float64") == "float64" else "float32 check"
+
+
+def _passes(c: dict) -> dict:
+    """A point's verdict per set and on ``both`` (reports written before ``passes``: the combined one only)."""
+    return c.get("passes") or {"both": c.get("certified")}
+
+
+def picked_sentence(rep: dict) -> str:
+    """Which gradient iterate the tuner returns and what that choice checked (the training worlds only)."""
+    chk = check_name(rep)
+    cand = rep.get("candidates_pass") or rep.get("candidates_certified") or {}
+    listed = ", ".join(f"{k}: {v}" for k, v in cand.items())
+    if str(rep["picked"]).startswith("start"):
+        return (f"Gradient tuner's point: the START point: no iterate passes the {chk} on the training worlds "
+                f"({listed}).")
+    return (f"Gradient tuner's point: the `{rep['picked']}` iterate, the lower training objective of the iterates "
+            f"that pass the {chk} on the training worlds ({listed}); the held-out worlds are checked in the "
+            "table below.")
+
+
+def recommended_sentence(rep: dict) -> str:
+    """Which point ``best_params.json`` holds and the rule (pass on both sets, then the training objective)."""
+    chk = check_name(rep)
+    s = (f"Recommended (`best_params.json`): **{rep.get('recommended')}**: of start, gradient tuner (`tuned`) and "
+         f"baseline, the lowest exact-sign training objective among the points that pass the {chk} on both the "
+         "training and the held-out worlds (the start when none does); held-out objectives are reported, never "
+         "used to choose.")
+    return s if chk == "certificate" else s + " Not certified: float32 run, re-check in float64."
+
+
+def certified_summary(rep: dict) -> str:
+    """One line: each point's verdict on every training and held-out world."""
+    cert = rep["certification"]
+    pts = [w for w in ("start", "tuned", "baseline") if w in cert]
+    rmax = rep.get("radius_max")
+    margin = f", sampled-loop radii <= {rmax:g}" if rmax is not None else ""
+    if check_name(rep) == "certificate":
+        return (f"Certified (nominal report and every training and held-out world{margin}): "
+                + ", ".join(f"{w} {cert[w].get('certified')}" for w in pts) + ".")
+    return (f"Certified: nothing (float32 run). The float32 check on every training and held-out world{margin}: "
+            + ", ".join(f"{w} {_passes(cert[w]).get('both')}" for w in pts) + ".")
+
+
+def console_lines(rep: dict) -> list[str]:
+    """The CLI's summary lines: per point and set the metrics and that set's verdict, per point the verdict
+    on both sets, and the START note when no gradient iterate passes on the training worlds."""
+    cert, chk, L = rep["certification"], check_name(rep), []
+    for which in [w for w in ("start", "tuned", "baseline") if w in cert]:
+        c = cert[which]
+        ps = _passes(c)
+        for sname, sset in c["sets"].items():
+            sp = sset["spread"]
+            L.append(f"{which:>8} {sname:>8}: loss {sset['loss']:.4g}  RMSE {1e3 * sp['rmse']['mean']:.3f} mN  "
+                     f"MaxAE {1e3 * sp['maxae']['mean']:.3f} mN (worst {1e3 * sp['maxae_worst']['mean']:.3f})  "
+                     f"worst radius {sset['radius']['max']:.4f}  passes the {chk} on {sname} worlds: "
+                     f"{ps.get(sname, '-')}")
+        if chk == "certificate":
+            L.append(f"{which:>8}: certified (nominal report, every train and heldout world): {c.get('certified')}")
+        else:
+            L.append(f"{which:>8}: float32 check on every train and heldout world: {ps.get('both')}; "
+                     "certified: no (float32 run, re-check in float64)")
+    if str(rep.get("picked", "")).startswith("start"):
+        L.append(f"gradient tuner: no iterate passed the {chk} on the training worlds; its point is the START point")
+    return L
+
+
 def markdown(rep: dict) -> str:
     L = [f"# Tuning report: {rep['name']}", ""]
     L.append(f"Controller `{rep['controller']}`; tuned: {', '.join(f'`{n}`' for n in rep['tuned'])}. "
@@ -37,11 +107,7 @@ def markdown(rep: dict) -> str:
         L.append(rep["gradient_spikes"]["hint"])
     if rep.get("certification_note"):
         L.append(f"**{rep['certification_note']}**")
-    L.append(f"Gradient tuner's point: `{rep['picked']}` iterate (certified on the training worlds, the tuner's "
-             f"own check: {rep.get('candidates_certified')}). "
-             f"Recommended (`best_params.json`): **{rep.get('recommended')}** — the certified point with the lowest "
-             "exact-sign training objective among start, gradient tuner (`tuned`) and baseline; held-out numbers "
-             "are reported, never used to choose.")
+    L.append(f"{picked_sentence(rep)} {recommended_sentence(rep)}")
     base = rep.get("params_baseline")
     L += ["", "## Parameters", "", "| parameter | start | tuned (gradient) | derivative-free baseline |",
           "|---|---|---|---|"]
@@ -52,16 +118,18 @@ def markdown(rep: dict) -> str:
     L += ["", "## Before vs after (exact sign, boundary 0)", "",
           "Mean ± std over noise seeds of the scenario-mean; forces in mN. `loss` is the configured objective "
           "(with `transform = \"log\"`: the mean of log J_i).", "",
-          "| set | params | loss | RMSE | MaxAE (mean) | MaxAE (worst) | diverged | certified |", "|---|---|---|---|---|---|---|---|"]
+          "| set | params | loss | RMSE | MaxAE (mean) | MaxAE (worst) | diverged | "
+          f"passes the {check_name(rep)} on this set's worlds |", "|---|---|---|---|---|---|---|---|"]
     for which in ("start", "tuned", "baseline"):
         c = rep["certification"].get(which)
         if not c:
             continue
-        st = c.get("certified", c["stability"].get("ok"))
+        ps = _passes(c)
         for sname, s in c["sets"].items():
             sp = s["spread"]
             L.append(f"| {sname} | {which} | {s['loss']:.4g} | {_pm(sp['rmse'])} | {_pm(sp['maxae'])} | "
-                     f"{_pm(sp['maxae_worst'])} | {sp['diverged']}/{sp['n_scenarios']} | {st} |")
+                     f"{_pm(sp['maxae_worst'])} | {sp['diverged']}/{sp['n_scenarios']} | {ps.get(sname, '-')} |")
+    L += ["", certified_summary(rep)]
     L += ["", "Per frequency (held-out, mean over scenarios, mN):", "", "| f (Hz) | params | RMSE | MaxAE | worst MaxAE |",
           "|---|---|---|---|---|"]
     for which in ("start", "tuned", "baseline"):
