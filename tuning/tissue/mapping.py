@@ -234,7 +234,7 @@ def gains_table_md(res: dict) -> str:
     for c, r in with_gains.items():
         for path, vals in r["gains"].items():
             v = np.asarray(vals, float)
-            med = " | ".join(f"{np.median(v[t]):.4g}" for t in thirds)
+            med = " | ".join(f"{np.median(v[t]):.4g}" if t.any() else "-" for t in thirds)  # "-": no point there
             cor = " | ".join(f"{_rank_correlation(v, x):+.2f}" for x in cols.values())
             rows.append(f"| {c} | `{path}` | {med} | {cor} |")
     return "\n".join(rows)
