@@ -1,9 +1,11 @@
 """One overwrite and resume policy for every command's output folder.
 
 A run folder holds ``run.json``: the command, the fingerprint of the config
-that determines its results, that config, the jaxforce version, and one
+that determines its results, that config, the jaxforce version, one
 record per finished *part* (a unit of work and the files it wrote, with the
-fingerprint of what it depended on). The policy, for ``prepare(out_dir,
+fingerprint of what it depended on), and the ``invocations`` that started and
+resumed it (command line, time, version, git commit: a resumed run's results
+may come from several). The policy, for ``prepare(out_dir,
 config, command=..., force=..., resume=...)``:
 
 =====================================  =================  ==================  =====================
@@ -47,13 +49,14 @@ import dataclasses
 import hashlib
 import json
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Any, Iterable, Literal
 
 import numpy as np
 
-from .io import atomic_write_text, ensure_writable_dir
+from .io import atomic_write_text, ensure_writable_dir, git_commit
 from .validation import ParameterError
 
 RUN_FILE = "run.json"
@@ -208,7 +211,9 @@ def prepare(out_dir: str | Path, config: dict, *, command: str, force: bool = Fa
         return _start(path, config, command, fp)
     same = rec["command"] == command and rec["fingerprint"] == fp
     if same and resume and not force:  # forced with resume="auto": start afresh, as the table says
-        return RunDir(ensure_writable_dir(path), command, fp, True, dict(rec.get("parts") or {}))
+        rec["invocations"] = [*rec.get("invocations", []), _invocation()]
+        atomic_write_text(ensure_writable_dir(path) / RUN_FILE, json.dumps(rec, indent=2))
+        return RunDir(path, command, fp, True, dict(rec.get("parts") or {}))
     if not same and not force:
         if rec["command"] != command:
             why = f"holds a `jaxforce {rec['command']}` run, not a `{command}` one"
@@ -243,12 +248,20 @@ def recorded_files(path: Path, rec: dict) -> list[str]:
     return out
 
 
+def _invocation() -> dict:
+    """Who touched the run: the command line, the time, and the jaxforce version and git commit."""
+    from ._version import __version__
+
+    return {"argv": list(sys.argv), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "jaxforce_version": __version__,
+            "git": git_commit()}
+
+
 def _start(path: Path, config: dict, command: str, fp: str, earlier: list[str] = ()) -> RunDir:
     from ._version import __version__
 
     path = ensure_writable_dir(path)
     record = {"command": command, "fingerprint": fp, "jaxforce_version": __version__,
               "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "config": json.loads(canonical(config)), "parts": {},
-              "earlier_files": list(earlier)}
+              "earlier_files": list(earlier), "invocations": [_invocation()]}
     atomic_write_text(path / RUN_FILE, json.dumps(record, indent=2))
     return RunDir(path, command, fp, False, {})

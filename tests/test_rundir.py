@@ -62,3 +62,14 @@ def test_force_deletes_files_of_restarted_and_resumed_runs(tmp_path):
     _write(out, "notes.txt")  # not a run's file
     rundir.prepare(out, B, command="t", force=True)
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt", rundir.RUN_FILE]
+
+
+def test_every_start_and_resume_is_recorded(tmp_path):
+    """A resumed run's results may come from several command lines, versions and commits: run.json lists them."""
+    out = tmp_path / "run"
+    rundir.prepare(out, A, command="t")
+    rundir.prepare(out, A, command="t", resume=True)
+    inv = json.loads((out / rundir.RUN_FILE).read_text())["invocations"]
+    assert len(inv) == 2 and all({"argv", "time", "jaxforce_version", "git"} <= set(i) for i in inv)
+    rundir.prepare(out, B, command="t", force=True)  # a new run: its own list
+    assert len(json.loads((out / rundir.RUN_FILE).read_text())["invocations"]) == 1
