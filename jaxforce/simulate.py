@@ -329,7 +329,7 @@ def control_period(controller, params, world: World, mem, ps, amp, cs, queue, re
     """One control period ``[t_k, t_k + Ts)``: sample, control, delay, drive, RK4 substeps.
 
     The single definition of the sampled loop, used by :func:`simulate` and by
-    the linearisation in :mod:`jaxforce.stability`. ``mem`` is passed
+    the linearisation in :mod:`jaxforce.analysis.certificate`. ``mem`` is passed
     separately so the caller may give the exponent as structure. ``F0``: the
     contact force at ``ps`` if the caller has it (N). The force at the end of
     each substep (which the amplifier needs) is handed to the next substep's

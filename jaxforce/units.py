@@ -78,7 +78,7 @@ PARAMS: dict[str, dict[str, Quantity]] = {
         "k2": Q("N^(1-gamma_e)/s", "k_2", "baseline ii"),
         "gamma_e": Q("-", "γ_e", "baseline ii"),
         "K1": Q("1/s", "K_1", "baseline ii"),
-        "K2": Q("(N s)^(1-gamma_s)/s", "K_2", "baseline ii"),
+        "K2": Q("N^(1-gamma_s)/s", "K_2", "baseline ii"),
         "gamma_s": Q("-", "γ_s", "baseline ii"),
         "u_max": Q("V", "u_max", "baseline ii"),
         **_FILTERS,

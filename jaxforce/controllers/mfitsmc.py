@@ -78,7 +78,7 @@ class MFITSMCParams:
       k2: fractional gain of the integral surface, N^(1 - gamma_e)/s.
       gamma_e: exponent of the surface, in (0, 1).
       K1: linear reaching gain, 1/s.
-      K2: fractional reaching gain, (N s)^(1 - gamma_s)/s.
+      K2: fractional reaching gain, N^(1 - gamma_s)/s (``s`` is in N).
       gamma_s: exponent of the reaching law, in (0, 1).
       u_max: command clip, V.
       filters: front-end derivative filter cutoffs.
@@ -90,14 +90,14 @@ class MFITSMCParams:
     k2: Array = 1.0  # N^(1-gamma_e)/s
     gamma_e: Array = 0.5  # -
     K1: Array = 1.0  # 1/s
-    K2: Array = 0.1  # (N s)^(1-gamma_s)/s
+    K2: Array = 0.1  # N^(1-gamma_s)/s
     gamma_s: Array = 0.5  # -
     u_max: Array = 10.0  # V
     filters: FilterParams = FilterParams(fc_F=60.0)
 
     def __post_init__(self):
         check_range("MFITSMCParams", "g_bar", self.g_bar, 0.0, 1e9, lo_open=True)
-        check_range("MFITSMCParams", "g_max", self.g_max, 0.0, 1e9)
+        check_range("MFITSMCParams", "g_max", self.g_max, 0.0, 1e9, lo_open=True)  # a plant with input gain
         check_range("MFITSMCParams", "k1", self.k1, 0.0, 1e6)
         check_range("MFITSMCParams", "k2", self.k2, 0.0, 1e6)
         check_range("MFITSMCParams", "gamma_e", self.gamma_e, 0.0, 1.0, lo_open=True, hi_open=True)

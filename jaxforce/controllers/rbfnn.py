@@ -35,9 +35,9 @@ class RBFParams:
       centres: ``(n, 3)`` centres ``mu_i`` in normalised chi space (eq. 17).
       widths: ``(n,)`` widths ``sigma_i`` in normalised units (eq. 17), > 0.
       scale: ``(3,)`` normalisation of ``chi = (x [m], x' [m/s], F' [N/s])``.
-      kappa: learning rate of eq. 24 (units: V / (s * unit of s)); of order
-        1e5-1e6 because ``s = e^T P B`` is of order 1e-5.
-      w_max: bound on each weight, V (a safeguard for long runs; large default).
+      kappa: learning rate of eq. 24 (units: V / (s * unit of s)); large (default 2e4)
+        because ``s = e^T P B`` is small (of order 1e-5 to 1e-3).
+      w_max: bound on each weight, V (a safeguard for long runs; default 5 V).
     """
 
     centres: Array = dataclasses.field(default_factory=lambda: _DEFAULT_CENTRES.copy())

@@ -4,7 +4,7 @@
 
 ``f_n = f_fric + f_hyst``: Stribeck + Coulomb friction with a smooth sign (or
 LuGre with a bristle state) and Bouc-Wen hysteresis. ``F`` is the
-Hunt-Crossley contact force (:mod:`jaxforce.contact`).
+Hunt-Crossley contact force (:mod:`jaxforce.world.contact`).
 """
 
 from __future__ import annotations
@@ -205,7 +205,8 @@ def rk4(f, y, h, k1=None):
 def _lugre_update(z: Array, v: Array, h: Array, f: Friction) -> Array:
     """Exact step of ``z' = v - a z`` with ``a = sigma0 |v| / g(v)`` frozen over ``h``.
 
-    Unconditionally stable for any bristle stiffness (semi-implicit splitting).
+    Unconditionally stable for any bristle stiffness (an operator splitting: exact in ``z`` with
+    ``a`` frozen, after the RK4 substep; docs/model.md, "LuGre integration").
     """
     g = _stribeck_level(v, f)
     decay = jnp.exp(-f.sigma0 * jnp.abs(v) * h / g)
@@ -256,7 +257,8 @@ def energy(s: PlantState, p: Plant) -> Array:
 
     The last term is the Bouc-Wen element's storage function; with
     ``beta >= |gamma|`` its dissipation is non-negative, so without input and
-    contact this energy never increases.
+    contact this energy never increases with Stribeck friction. It leaves out
+    LuGre's bristle energy ``sigma0 z^2 / 2``, so with LuGre it can rise slightly.
     """
     bw = p.hysteresis
     a = jnp.where(bw.A > 0, bw.A, 1.0)

@@ -5,7 +5,7 @@ Presets (spec section 3):
 * ``default``: the plant, sensors and timing of the spec, one-sample delay.
 * ``ideal``: no noise, no quantisation, no delay, no dead zone.
 * ``harsh``: LuGre friction with stiction (F_s = 0.12 N > F_c = 0.05 N,
-  bristle stiffness 1e5 N/m, integrated semi-implicitly), 2 mN force noise,
+  bristle stiffness 1e5 N/m, its bristle state updated exactly after each substep), 2 mN force noise,
   100 Hz amplifier low-pass, 0.5 V dead zone, one-sample delay.
 """
 
