@@ -42,6 +42,13 @@ def _load_params(specs: list[str]) -> tuple[dict, dict]:
     params, files = {}, {}
     for spec in specs:
         got, p, path = jaxforce.io.load_params_spec(spec)
+        if got in files:
+            raise jaxforce.ParameterError(f"--params: controller {got!r} has two parameter files, {files[got]!r} "
+                                          f"and {path!r}; allowed: one per controller")
+        try:  # before anything runs, naming the file (the experiments never run unstable gains)
+            jaxforce.controller(got).check(p)
+        except jaxforce.ParameterError as exc:
+            raise jaxforce.ParameterError(f"--params {path!r}: {str(exc).split('; pass allow_unstable')[0]}") from None
         params[got], files[got] = p, path
     return params, files
 
@@ -62,6 +69,8 @@ def run(args: argparse.Namespace) -> int:
         raise jf.ParameterError(f"--params = {args.params!r} and --tuned were both given; --tuned uses the defaults "
                                 "and the tuned sets of --tuned-dir only")
     ctrls = tuple(c.strip() for c in args.controllers.split(",") if c.strip()) if args.controllers else paper.CONTROLLERS
+    if len(set(ctrls)) < len(ctrls):
+        raise jf.ParameterError(f"--controllers = {args.controllers!r} names a controller twice; allowed: each once")
     params, files = _load_params(args.params)
     cfg = runner.Config(out=args.out, seeds=args.seeds, duration_scale=args.duration_scale, world=args.world,
                         controllers=ctrls, params=params, param_files=files, dtype=args.dtype, force=args.force,

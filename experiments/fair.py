@@ -19,7 +19,7 @@ def load_summary_for(tuned_dir: Path) -> dict | None:
     ``tissue_box`` folder beside it (``jaxforce box`` evaluates every set there, the nominal ones
     included); None if neither exists."""
     own = tuned.load_summary(tuned_dir)
-    box = Path(tuned_dir).parent / tuned.DEFAULT_DIR.name
+    box = tuned.locate(Path(tuned_dir).parent / tuned.DEFAULT_DIR.name)  # from any working directory
     return own if own is not None or not box.is_dir() else tuned.load_summary(box)
 
 

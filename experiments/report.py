@@ -278,8 +278,10 @@ def claim4(t2: dict, limit: float = 15.0) -> dict:
 def claim5(eff: dict) -> dict:
     s = eff["sim"]["single_layer"]
     shares = [s[fk]["nn_share_pct"] for fk in FREQ_KEYS]
-    steps = [compare(shares[i], shares[i + 1]) for i in range(len(shares) - 1)]
-    ok = all(c == "lower" for c in steps)
+    # compare(a, b) says whether the earlier share a is lower than the next one b: "lower" is a step up
+    steps = [{"lower": "up", "higher": "down", "tie": "tie"}[compare(shares[i], shares[i + 1])]
+             for i in range(len(shares) - 1)]
+    ok = all(c == "up" for c in steps)
     return {"verdict": _verdict(ok), "numbers": (
         "RBFNN share of u_n: " + " / ".join(f"{_ms(x, 1)} %" for x in shares) +
         " at 0.2 / 0.5 / 1 Hz (paper 21.35 / 84.59 / 95.33 %); steps: " + ", ".join(steps) +
@@ -313,9 +315,15 @@ def reason(k: int, t1: dict, t2: dict, eff: dict) -> str:
     if k == 3:
         ties = sum(compare(sim["wo_smc"][fk][m], sim["proposed"][fk][m]) == "tie"
                    for fk in FREQ_KEYS for m in ("rmse", "maxae"))
-        return (f"w/o SMC is instead close to the proposed controller (tied on {ties} of 6 RMSE/MaxAE entries): "
-                "both share u_F and the RBFNN, the SMC adds little here; both trail PID+DOB for the reason "
-                "of claim 1.")
+        if ties >= 3:
+            return (f"w/o SMC is instead close to the proposed controller (tied on {ties} of 6 RMSE/MaxAE entries): "
+                    "both share u_F and the RBFNN, the SMC adds little here; both trail PID+DOB for the reason "
+                    "of claim 1.")
+        worse = sum(compare(sim["pid_dob"][fk][m], sim["wo_smc"][fk][m]) == "lower"
+                    for fk in FREQ_KEYS for m in ("rmse", "maxae"))
+        return (f"PID+DOB is better than w/o SMC on {worse} of 6 RMSE/MaxAE entries (w/o SMC ties the proposed "
+                f"controller on {ties} of 6): the two share no structure (u_F and an RBFNN against PID feedback and "
+                "a model-based observer), so nothing in the simulated world makes them close.")
     if k == 4:
         return ("The two-layer membrane doubles lambda and gamma: the same force needs less indentation with a "
                 "larger local stiffness, which changes every controller's loop gain; the sign and size of the "

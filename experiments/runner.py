@@ -66,6 +66,11 @@ def _remove_old_figures(cfg: Config) -> None:
             p.unlink()
 
 
+STALE_WITH_NEW_NUMBERS = ("REPORT.md", "claims.json", "comparison.json")
+"""The files that summarise every part (``comparison.json``: with the tuned sets, :func:`run_tuned` writes it
+again): removed before a part is computed, so that neither an interruption nor a config whose other parts
+are missing leaves them describing numbers that are no longer in the folder."""
+
 PROVENANCE = ("git", "versions", "argv", "xla_flags", "created")
 """The manifest fields that say what made a part's numbers (:func:`made_by`)."""
 
@@ -77,8 +82,8 @@ def made_by() -> dict:
     return {k: man[k] for k in PROVENANCE}
 
 
-def parts_made_by(cfg: Config, plan: dict) -> dict:
-    """Per part of ``plan``, the provenance of the run that computed the numbers now in ``cfg.out``.
+def parts_made_by(cfg: Config, plan) -> dict:
+    """Per part of ``plan`` (part names), the provenance of the run that computed the numbers now in ``cfg.out``.
 
     A part computed by this run, or reused, carries its own (``<part>.json``'s ``made_by``). A reused
     part written before parts carried one takes it from the previous ``manifest.json`` when that run
@@ -141,6 +146,10 @@ def run(cfg: Config, experiment: str = "all", progress: bool = True, extra_repor
     # Trajectories only when the figures are drawn (the tables need the accumulators alone).
     sims = Simulations(cfg, record=plan.get("figures", "skipped") != "skipped")
     conf = cfg.as_dict()
+    if any(v != "skipped" for v in plan.values()):
+        # numbers are about to change: a report of the old ones must not survive an interruption
+        for stale in STALE_WITH_NEW_NUMBERS:
+            (cfg.out / stale).unlink(missing_ok=True)
     bar = tqdm(parts, desc="experiment", unit="part", disable=not progress)
     for part in bar:
         bar.set_postfix_str(part)
@@ -158,15 +167,17 @@ def run(cfg: Config, experiment: str = "all", progress: bool = True, extra_repor
     elapsed = time.perf_counter() - t0
     result = {"parts": plan, "elapsed_s": elapsed, "cpu_s": time.process_time() - c0, "sim_seconds": sims.sim_seconds,
               "cores": os.cpu_count(), "loadavg_start": load0, "loadavg_end": _loadavg(), "report": None}
+    # the folder's parts, this invocation's and those of earlier ones still on disk
+    present = [p for p in PARTS if p in plan or part_path(cfg, p).is_file()]
     man = jf.io.manifest(conf, seed=None, seeds=list(range(cfg.seeds)), experiment=experiment, parts=plan,
-                         fingerprints={p: fpr.fingerprint(conf, p) for p in parts}, elapsed_s=elapsed,
+                         fingerprints={p: fpr.stored(part_path(cfg, p)) for p in present}, elapsed_s=elapsed,
                          cpu_s=result["cpu_s"], cores=result["cores"], loadavg_start=load0,
-                         parts_made_by=parts_made_by(cfg, plan))
+                         parts_made_by=parts_made_by(cfg, present))
     jf.io.write_json(cfg.out / "manifest.json", man)
     if all_current(cfg):
         result["report"] = str(report.write_report(cfg.out, run_info=result, extra=extra_report))
     else:  # a report from another config's parts would contradict this run's numbers
-        for stale in ("REPORT.md", "claims.json"):
+        for stale in STALE_WITH_NEW_NUMBERS:
             (cfg.out / stale).unlink(missing_ok=True)
     result["elapsed_s"] = time.perf_counter() - t0
     return result

@@ -25,10 +25,19 @@ DEFAULT_DIRS = (DEFAULT_DIR, NOMINAL)
 SETS = {"tissue_box": "robust over the tissue box", "nominal": "on the nominal world"}
 # How the files are made (stated in every error about a missing one).
 PRODUCE = "jaxforce tune --config tuning/configs/{set}_{controller}.toml  (writes {dir}/{controller}/)"
+PRODUCE_OTHER = ("jaxforce tune --config YOUR_CONFIG.toml --out {dir}/{controller} (the shipped sets' configs are "
+                 "tuning/configs/tissue_box_<controller>.toml and nominal_<controller>.toml)")
 SUMMARY = "summary.json"
-PRODUCE_SUMMARY = ("jaxforce sweep --lhs 2048 --range membrane.lam=5e3:1e5:log --range membrane.a_hc=5:100 "
-                   "--range membrane.nu=1.2:1.9 --duration 5 --freq 0.5 (per controller, with "
-                   "--params {dir}/<controller>/best_params.json)")
+PRODUCE_SUMMARY = ("jaxforce box (the box pass rates of the defaults and the shipped sets; for other sets, "
+                   "jaxforce sweep --lhs 2048 --range membrane.lam=5e3:1e5:log --range membrane.a_hc=5:100 "
+                   "--range membrane.nu=1.2:1.9 --duration 5 --freq 0.5 --params {dir}/<controller>/best_params.json)")
+
+
+def produce(d: Path, controller: str) -> str:
+    """The command that makes ``d/<controller>/best_params.json``: a shipped config where one exists."""
+    if locate(f"tuning/configs/{d.name}_{controller}.toml").is_file():
+        return PRODUCE.format(set=d.name, controller=controller, dir=d)
+    return PRODUCE_OTHER.format(dir=d, controller=controller)
 
 
 def params_path(tuned_dir: Path, controller: str) -> Path:
@@ -52,7 +61,7 @@ def load_sets(tuned_dir: Path, controllers: tuple[str, ...]) -> tuple[dict[str, 
         name = missing[0]
         more = f" (also missing: {', '.join(missing[1:])})" if missing[1:] else ""
         raise jf.ParameterError(f"tuned gain set {str(params_path(d, name))!r} is missing (controller {name!r})"
-                                f"{more}; produce it with: {PRODUCE.format(set=d.name, controller=name, dir=d)}")
+                                f"{more}; produce it with: {produce(d, name)}")
     for name in controllers:
         p = params_path(d, name)
         _, params[name] = jaxforce.io.load_params(p, expect=name)

@@ -89,6 +89,8 @@ def split_params_spec(spec: str | os.PathLike) -> tuple[str | None, str]:
     spec = str(spec)
     if "=" in spec and not spec.startswith(("./", "/")):
         name, path = spec.split("=", 1)
+        if not name.strip() or not path.strip():
+            raise ParameterError(f"--params {spec!r}: an empty controller name or file; allowed: NAME=FILE or FILE")
         return name, path
     return None, spec
 

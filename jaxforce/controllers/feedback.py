@@ -100,8 +100,8 @@ def check_hurwitz(gains: FeedbackGains) -> None:
     raise ParameterError(
         f"gains mu={mu:g}, alpha={alpha:g}, beta={beta:g}{where} fail the Hurwitz test of Property 1 "
         f"(need alpha > 0, mu > -1, beta > 0: k_mu = (1+mu)/alpha = {(1 + mu) / alpha:g}, "
-        f"k_beta = beta/alpha = {beta / alpha:g}); pass allow_unstable=True (CLI: --allow-unstable) "
-        "to simulate them anyway"
+        f"k_beta = beta/alpha = {beta / alpha:g}); pass allow_unstable=True (jaxforce simulate and export: "
+        "--allow-unstable) to use them anyway"
     )
 
 

@@ -3,6 +3,7 @@
 import argparse
 import json
 import shutil
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -249,6 +250,10 @@ def test_tuned_set_missing_names_file_and_command(tmp_path):
                                                 r"tuning/configs/tissue_box_mfitsmc.toml"):
         runner.run_tuned(runner.Config(out=tmp_path / "o", **SHORT), d, progress=False)
     assert not (tmp_path / "o").exists()  # refused before anything was written
+    # a folder of the user's own: no shipped config of its name to advise (td_mfitsmc.toml does not exist)
+    td = _tuned_dir(tmp_path, controllers=("proposed", "wo_smc", "pid_dob"), summary=False, name="td")
+    with pytest.raises(jf.ParameterError, match=r"jaxforce tune --config YOUR_CONFIG.toml --out .*td/mfitsmc"):
+        runner.run_tuned(runner.Config(out=tmp_path / "o", **SHORT), td, progress=False)
     (d / "summary.json").write_text(json.dumps({"pass_rate": {"proposed": {"0.5 Hz": 1.5}}}))
     from experiments import tuned
 
@@ -296,6 +301,8 @@ def test_parameter_file_for_wrong_controller(tmp_path):
     (["--tuned-dir", "somewhere"], "--tuned-dir = 'somewhere' was given without --tuned"),
     (["--tuned", "--params", "x.json"], "--params = ['x.json'] and --tuned were both given"),
     (["--tuned", "--tuned-dir", "/nonexistent/tb"], "tuned-dir = '/nonexistent/tb' is not a folder"),
+    (["--controllers", "proposed,proposed"], "names a controller twice"),  # ran it twice
+    (["--params", "proposed="], "an empty controller name or file"),  # said "'.' is a folder"
 ])
 def test_cli_bad_input_one_line_exit_2(tmp_path, capsys, argv, field):
     from jaxforce.cli import main
@@ -349,3 +356,70 @@ def test_full_run(tmp_path):
         for f in paper.FREQS:
             assert t1["sim"][n][str(f)]["n_diverged"] == 0
             assert t1["sim"][n][str(f)]["rmse"]["mean"] < 0.01
+
+
+def test_claim5_names_each_step_by_its_direction():
+    """79 -> 67 -> 61 % printed 'steps: higher, higher' (the earlier share was higher), read as increases."""
+    def eff(shares):
+        return {"sim": {"single_layer": {fk: {"nn_share_pct": {"mean": v, "std": 0.1, "values": [v]}}
+                                         for fk, v in zip(report.FREQ_KEYS, shares)}}}
+
+    down = report.claim5(eff([79.2, 66.5, 61.3]))
+    assert down["verdict"] == "does not hold" and "steps: down, down" in down["numbers"]
+    up = report.claim5(eff([21.0, 85.0, 95.0]))
+    assert up["verdict"] == "holds" and "steps: up, up" in up["numbers"]
+
+
+def test_an_interrupted_run_of_another_config_leaves_no_old_report(short_run, tmp_path):
+    """The report of the old numbers survived a Ctrl-C of a run that had replaced some of them."""
+    src, _, _ = short_run
+    out = tmp_path / "o"
+    shutil.copytree(src, out)
+    (out / "comparison.json").write_text("{}")  # as --tuned leaves it
+    assert (out / "REPORT.md").exists() and (out / "claims.json").exists()
+
+    def interrupted(sims):
+        raise _Interrupt
+
+    cfg = runner.Config(out=out, formats=("png", "svg"), params={"proposed": _other_params()}, **SHORT)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setitem(runner.PART_FUNCS, "table2", interrupted)
+        with pytest.raises(_Interrupt):
+            runner.run(cfg, "all", progress=False)
+    assert json.loads((out / "table1.json").read_text())["config"]["params"]["proposed"]["gains"]["mu"] == 15.0
+    assert not any((out / f).exists() for f in ("REPORT.md", "claims.json", "comparison.json"))
+
+
+def test_a_one_part_run_keeps_the_manifest_of_the_others(short_run, tmp_path):
+    src, _, _ = short_run
+    out = tmp_path / "o"
+    shutil.copytree(src, out)
+    runner.run(runner.Config(out=out, formats=("png", "svg"), **SHORT), "effort", progress=False)
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["parts"] == {"effort": "skipped"} and set(man["fingerprints"]) == set(runner.PARTS)
+    assert set(man["parts_made_by"]) == set(runner.PARTS)
+
+
+def test_box_rates_for_the_nominal_sets_from_any_folder(tmp_path, monkeypatch):
+    """The nominal sets show the tissue_box folder's pass rates; run from another folder they were 'missing'."""
+    from experiments import fair
+
+    monkeypatch.chdir(tmp_path)
+    s = fair.load_summary_for(Path("tuning/results/nominal"))
+    assert s is not None and s["pass_rate"]["proposed"]
+
+
+def test_cli_refuses_unstable_or_doubled_parameter_files(tmp_path, capsys):
+    from jaxforce.cli import main
+
+    p = jf.controller("proposed").default_params()
+    jaxforce.io.save_params(tmp_path / "neg.json", "proposed", p.replace(gains=p.gains.replace(mu=-1.0)))
+    jaxforce.io.save_params(tmp_path / "ok.json", "proposed", p)
+    base = ["experiment", "table1", "--out", str(tmp_path / "o"), "--no-progress"]
+    assert main(base + ["--params", str(tmp_path / "neg.json")]) == 2
+    err = capsys.readouterr().err.strip()
+    # the file named, and no advice of an --allow-unstable flag that experiment does not have
+    assert "neg.json" in err and "Hurwitz" in err and "allow" not in err and "\n" not in err, err
+    assert main(base + ["--params", str(tmp_path / "ok.json"), "--params", f"proposed={tmp_path / 'neg.json'}"]) == 2
+    assert "two parameter files" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
