@@ -35,7 +35,7 @@ from typing import IO, Any, Callable, NamedTuple
 import numpy as np
 
 from ._pytree import from_dict, to_dict
-from .units import check_shapes, units_of, unit as unit_of
+from .units import check_shapes, same_unit, units_of, unit as unit_of
 from .validation import ParameterError, check_range
 
 
@@ -181,7 +181,7 @@ def read_params_file(path: str | os.PathLike, expect: str | None = None) -> Para
         raise ParameterError(f"{where}: units = {units!r} must be a table of dotted path = unit")
     for key, u in units.items():
         want = unit_of(params, key)
-        if want and u != want:
+        if not same_unit(params, key, u):
             raise ParameterError(f"{where}: units.{key} = {u!r} differs from jaxforce's unit {want!r} for that "
                                  "parameter; convert the value to it")
     extra = {k: v for k, v in data.items() if k not in _HEADER_KEYS}

@@ -117,6 +117,18 @@ PARAMS: dict[str, dict[str, Quantity]] = {
 """Quantities by owning class name, then dotted path."""
 
 
+MISLABELLED = {("MFITSMCParams", "K2"): "(N s)^(1-gamma_s)/s"}
+"""Unit labels that earlier versions wrote into parameter files by mistake, by ``(params class, path)``:
+the values were always in today's unit (MFITSMC's surface ``s`` is in N, so ``K2`` is in
+``N^(1-gamma_s)/s``), so a file that carries the old label reads as it is."""
+
+
+def same_unit(owner: Any, path: str, written: str) -> bool:
+    """Whether the unit ``written`` in a parameter file for ``path`` is jaxforce's (or its old mislabel)."""
+    want = unit(owner, path)
+    return not want or written == want or MISLABELLED.get((type(owner).__name__, path)) == written
+
+
 def quantity(owner: str | type | Any, path: str) -> Quantity | None:
     """The :class:`Quantity` of ``path`` in a tree of class ``owner`` (a name, a class or an instance), or ``None``."""
     name = owner if isinstance(owner, str) else (owner.__name__ if isinstance(owner, type) else type(owner).__name__)

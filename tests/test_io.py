@@ -175,3 +175,19 @@ def test_manifest_names_commit_argv_flags():
     m = manifest({}, argv=["jaxforce", "simulate"])
     assert m["argv"] == ["jaxforce", "simulate"] and isinstance(m["xla_flags"], str)
     assert m["git"] is None or len(m["git"]["commit"]) == 40
+
+
+def test_a_file_with_the_old_mislabelled_K2_unit_still_reads(tmp_path):
+    """MFITSMC's K2 was labelled (N s)^(1-gamma_s)/s though its values were always in N^(1-gamma_s)/s."""
+    from jaxforce.io import read_params_file
+
+    save_params(tmp_path / "m.json", "mfitsmc", jf.controller("mfitsmc").default_params())
+    doc = json.loads((tmp_path / "m.json").read_text())
+    assert doc["units"]["K2"] == "N^(1-gamma_s)/s"
+    doc["units"]["K2"] = "(N s)^(1-gamma_s)/s"
+    (tmp_path / "old.json").write_text(json.dumps(doc))
+    assert float(read_params_file(tmp_path / "old.json").params.K2) == 0.1
+    doc["units"]["K2"] = "N/s"
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(jf.ParameterError, match="units.K2 = 'N/s'"):
+        read_params_file(tmp_path / "bad.json")
