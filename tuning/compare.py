@@ -22,18 +22,24 @@ offsets and pycma's sampling; all seeds of a gradient method are tuned at once
 is not applied (pycma has none either; ``jaxforce tune`` applies both).
 
 Writes ``compare.json`` (every curve and per-seed value, the configs, seeds, versions via
-:func:`jaxforce.io.manifest`), ``compare.md`` (tables, targets) and ``compare.png``.
+:func:`jaxforce.io.manifest`), ``compare.md`` (tables, targets) and ``compare.png``, after every problem.
+An ``--out`` holding another study's ``compare.json`` (other problems, methods, seeds, budget,
+``--optimizer`` or ``--train-objective``) is refused unless ``--force``; a rerun of the same study keeps
+the problems that file has complete and runs the others (``--force`` recomputes them all). ``--merge``
+takes files of one study with disjoint problems, and no study flag.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import statistics
 import sys
 import time
 from pathlib import Path
 
+from .compare_report import _iqr, markdown, plot  # noqa: F401 (the report; re-exported)
 from .config import ESTIMATORS
 
 PROBLEMS = {"paper": "tuning/configs/compare/paper.toml", "robust": "tuning/configs/compare/robust.toml",
@@ -306,124 +312,126 @@ def _targets(name: str, out: dict) -> None:
     out["targets"] = rows
 
 
-def markdown(res: dict) -> str:
-    m = res["meta"]
-    L = ["# Gradient estimators vs pycma at equal simulations", "",
-         f"`{m['command']}` — seeds {m['seeds']}, {m['wall_s'] / 60:.1f} min wall, {m.get('cpu_s', 0) / 60:.1f} "
-         f"min of CPU time, on the shared 2-core machine (load average {m['load_start']:.1f} at the start, "
-         f"{m.get('load_end', float('nan')):.1f} at the end). Versions and configs: `compare.json` (manifest)."
-         + (f" **Not run yet: {', '.join(m['not_run'])}** (the same command produces them)." if m.get("not_run") else ""),
-         "",
-         "Scale (reduced so that the whole study fits about half an hour of one core): each problem's config in "
-         "`tuning/configs/compare/`; budget = simulations (scenario runs) per run, a gradient step counting its "
-         "estimator's runs plus the guard's forward batch. Objective: mean over scenarios of 1e3 (RMSE + MaxAE) "
-         "in mN (robust: the mean of log of it). Final values: median [25 %, 75 %] over seeds of the current "
-         "point (gradient: the iterate; pycma: the distribution mean) at the end of the budget. "
-         "`x fwd`: one step's wall time over one forward pass of the training batch (both over the seeds at "
-         "once); `per sim`: the same per simulation counted, in forward-run equivalents. `reach`: median "
-         "simulations until the training objective is at or below pycma's final median (inf: never).", ""]
+# What makes two runs one study: a rerun of it into the same --out keeps its complete problems, --merge
+# combines parts that agree on every field but the problems. Problems and methods are compared as sets.
+STUDY_FIELDS = ("problems", "methods", "seeds", "budget", "optimizer", "train_objective")
+NOT_RECORDED = "not recorded"  # a field that files written before it was recorded lack
+RESULT_KEYS = ("problems", "meta", "manifest")
+META_KEYS = ("command", "seeds", "wall_s", "load_start")
+PROBLEM_KEYS = ("config", "budget", "n_scalars", "n_train", "n_heldout", "start", "cost", "methods")
+# --merge takes these from its files: given with it, they would be ignored
+MERGE_IGNORES = ("problems", "methods", "seeds", "budget", "train_objective", "optimizer")
+
+
+def read_result(path, flag: str, allowed: str) -> dict:
+    """A ``compare.json``, or :class:`ParameterError` (``flag``, the file, what is wrong, ``allowed``) when
+    it is missing, not JSON or lacks a key that the tables and plots read."""
+    from jaxforce import ParameterError
+
+    p = Path(path)
+    try:
+        res = json.loads(p.read_text())
+    except OSError as exc:
+        raise ParameterError(f"{flag} {str(p)!r} cannot be read ({exc.strerror or exc}); allowed: {allowed}") from None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"{flag} {str(p)!r} is not JSON ({exc}); allowed: {allowed}") from None
+    missing = _missing_key(res)
+    if missing:
+        raise ParameterError(f"{flag} {str(p)!r} has no {missing}; allowed: {allowed}")
+    return res
+
+
+def _missing_key(res) -> str | None:
+    """The first key of a compare.json that ``res`` lacks (dotted), or None."""
+    if not isinstance(res, dict):
+        return "JSON object at the top"
+    for k in RESULT_KEYS:
+        if not isinstance(res.get(k), dict):
+            return repr(k)
+    for k in META_KEYS:
+        if k not in res["meta"]:
+            return repr(f"meta.{k}")
+    config = res["manifest"].get("config")
+    if not isinstance(config, dict) or not isinstance(config.get("problems"), dict):
+        return repr("manifest.config.problems")
     for name, p in res["problems"].items():
-        L += [f"## {name}: {p['n_scalars']} scalars, {p['n_train']} training / {p['n_heldout']} held-out "
-              f"scenarios, budget {p['budget']} simulations", "",
-              f"Start: train {p['start']['train']:.4g}, held-out {p['start']['heldout']:.4g}. Pathwise gradient "
-              f"({p['cost']['grad_mode']}): {p['cost']['grad_ratio']:.2f}x a forward pass of the batch "
-              f"({p['cost']['batch']} scenarios){_iqr(p['cost'])}.", "", *_surrogate(p),
-              "| method | sims/step | steps | x fwd | per sim | final train | final held-out | reach | vs pycma "
-              "(train / held-out) | target |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
-        for meth, r in p["methods"].items():
-            if "final" not in r:
-                L.append(f"| {meth} | - | - | - | - | {r.get('error')} | | | | |")
-                continue
-            f = r["final"]
-            fmt = lambda d: f"{d['median']:.4g} [{d['q25']:.4g}, {d['q75']:.4g}]"
-            t = p.get("targets", {}).get(meth)
-            cost = (f"{r['step_cost_x_forward_batch']:.2f} | {r['cost_per_sim_forward_equiv']:.2f}"
-                    if "step_cost_x_forward_batch" in r else "- | 1 (forward runs)")
-            vs = f"{100 * t['rel_train']:+.1f} % / {100 * t['rel_heldout']:+.1f} %" if t else "-"
-            reach = f"{t['reach_sims']:.0f}" if t else "-"
-            L.append(f"| {meth} | {r['sims_per_step']} | {r['steps']} | {cost} | {fmt(f['train'])} | "
-                     f"{fmt(f['heldout'])} | {reach} | {vs} | {('met' if t['met'] else 'not met') if t else '-'} |")
-        extra = []
-        for meth in ("alpha_order", "trimmed"):
-            r = p["methods"].get(meth, {})
-            if "alpha_mean" in r:
-                extra.append(f"alpha_order: mean first-order weight {r['alpha_mean']:.2f}, robustness fallback in "
-                             f"{100 * r['fallback_mean']:.0f} % of scenario-steps")
-            if "trimmed_mean" in r:
-                extra.append(f"trimmed: {100 * r['trimmed_mean']:.0f} % of scenario-steps left out")
-        if extra:
-            L += ["", "; ".join(extra) + "."]
-        L.append("")
-    L += ["Targets: 6-D: median final objective within 1 % of pycma's or better on training and held-out; "
-          "highdim: reach pycma's final training objective within budget/5 simulations with held-out no worse. "
-          "The plot `compare.png` shows medians and IQR bands against simulations used.", ""]
-    return "\n".join(L)
+        for k in PROBLEM_KEYS:
+            if not isinstance(p, dict) or k not in p:
+                return repr(f"problems.{name}.{k}")
+    return None
 
 
-def _surrogate(p: dict) -> list[str]:
-    """The note on a surrogate training objective of the gradient methods, where one was given."""
-    g = p.get("gradient_objective")
-    if not g:
-        return []
-    own = p["config"]["objective"]
-    what = ", ".join(f"`{k} = {v:g}`" if isinstance(v, float) else f"`{k} = {v}`"
-                     for k, v in g.items() if v != own.get(k))
-    return [f"**The gradient methods trained on a surrogate** ({what}); every value below, pycma's "
-            "included, is the problem's own objective.", ""]
+def study_of(config: dict) -> dict:
+    """The :data:`STUDY_FIELDS` of a manifest's config (problems and methods sorted)."""
+    s = {k: config.get(k, NOT_RECORDED) for k in STUDY_FIELDS}
+    for k in ("problems", "methods"):
+        if s[k] != NOT_RECORDED:
+            s[k] = sorted(s[k])
+    return s
 
 
-def _iqr(cost: dict) -> str:
-    """The ratio's interquartile range over timing rounds, where the run recorded it."""
-    if "grad_ratio_iqr" not in cost:
-        return ""
-    lo, hi = cost["grad_ratio_iqr"]
-    return f" (median of {cost['timing_rounds']} alternating rounds, IQR {lo:.2f}-{hi:.2f}x)"
+def check_out(out: Path, config: dict, force: bool) -> dict | None:
+    """Refuse an ``--out`` that is a file, and one whose ``compare.json`` is another study's (unless
+    ``force``); return that file when it holds this study (its complete problems are kept), else None."""
+    from jaxforce import ParameterError
+
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"--out = {str(out)!r} is a file; allowed: a folder (new, or holding this study)")
+    f = out / "compare.json"
+    if force or not f.exists():
+        return None
+    old = read_result(f, "--out", "a folder without compare.json or with this study's, or --force to replace it")
+    was, now = study_of(old["manifest"]["config"]), study_of(config)
+    diff = "; ".join(f"{k} {was[k]} there, {now[k]} here" for k in STUDY_FIELDS if was[k] != now[k])
+    if diff:
+        raise ParameterError(f"--out = {str(out)!r} holds another study ({diff}); allowed: another --out, "
+                             "the same study, or --force to replace it")
+    return old
 
 
-def plot(res: dict, path: Path) -> None:
-    import matplotlib
+def writable(out: Path) -> Path:
+    """``out``, created; :class:`ParameterError` naming ``--out`` when it cannot be created or written."""
+    from jaxforce import ParameterError
+    from jaxforce.io import ensure_writable_dir
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    probs = list(res["problems"])
-    fig, axes = plt.subplots(2, len(probs), figsize=(4.6 * len(probs), 6.4), dpi=90, squeeze=False)
-    for j, name in enumerate(probs):
-        p = res["problems"][name]
-        log = p["config"]["objective"]["transform"] == "log"
-        for i, which in enumerate(("train", "heldout")):
-            ax = axes[i, j]
-            for meth, r in p["methods"].items():
-                if "final" not in r:
-                    continue
-                v = np.asarray(r[which], float)
-                med, lo, hi = np.median(v, 1), np.percentile(v, 25, 1), np.percentile(v, 75, 1)
-                style = dict(lw=2.2, color="k") if meth == "cmaes" else dict(lw=1.4)
-                line, = ax.plot(r["sims"], med, label="pycma CMA-ES" if meth == "cmaes" else meth, **style)
-                ax.fill_between(r["sims"], lo, hi, color=line.get_color(), alpha=0.15)
-            ax.axvline(p["budget"] / 5, color="0.6", ls=":", lw=1)
-            ax.set_xlabel("simulations used (scenario runs)")
-            unit = "mean log(J / 1 mN)" if log else "objective J = RMSE + MaxAE (mN)"
-            ax.set_ylabel(f"{'training' if which == 'train' else 'held-out'}: {unit}")
-            ax.set_title(f"{name} ({p['n_scalars']} scalars), {'training' if which == 'train' else 'held-out'}",
-                         fontsize=9)
-            ax.grid(alpha=0.3)
-        axes[0, j].legend(fontsize=7)
-    fig.suptitle("median and interquartile range over seeds; dotted: budget / 5", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    try:
+        return ensure_writable_dir(out)
+    except ParameterError as exc:
+        raise ParameterError(f"--out = {str(out)!r}: {exc}; allowed: a folder this user can create and write") from None
 
 
-def merge(paths: list[str], out: Path) -> int:
-    """Combine the problems of several ``compare.json`` files (same seeds) into one study."""
-    import json
-
+def write_study(out: Path, res: dict) -> None:
     from jaxforce.io import atomic_write_text, write_json
 
-    parts = [json.loads(Path(p).read_text()) for p in paths]
+    write_json(out / "compare.json", res)
+    atomic_write_text(out / "compare.md", markdown(res))
+    plot(res, out / "compare.png")
+
+
+def check_parts(paths: list[str], parts: list[dict]) -> None:
+    """Refuse ``--merge`` files of different studies (any :data:`STUDY_FIELDS` but the problems) or with a
+    problem in common (the second would replace the first)."""
+    from jaxforce import ParameterError
+
+    same = [k for k in STUDY_FIELDS if k != "problems"]
+    first = study_of(parts[0]["manifest"]["config"])
+    for path, part in zip(paths[1:], parts[1:]):
+        s = study_of(part["manifest"]["config"])
+        for k in same:
+            if s[k] != first[k]:
+                raise ParameterError(f"--merge: {k} {first[k]} in {paths[0]!r}, {s[k]} in {path!r}; allowed: "
+                                     f"files of one study (the same {', '.join(same)})")
+    seen = {}
+    for path, part in zip(paths, parts):
+        for q in part["problems"]:
+            if q in seen:
+                raise ParameterError(f"--merge: problem {q!r} is in {seen[q]!r} and in {path!r}; allowed: files "
+                                     "of disjoint problems")
+            seen[q] = path
+
+
+def merged(paths: list[str], parts: list[dict]) -> dict:
+    """One study of the problems of ``parts`` (checked by :func:`check_parts`)."""
     res = {"problems": {}, "parts": []}
     for p, part in zip(paths, parts):
         res["problems"].update(part["problems"])
@@ -436,11 +444,26 @@ def merge(paths: list[str], out: Path) -> int:
                    "cpu_count": m0.get("cpu_count"),
                    "not_run": sorted({q for part in parts for q in part["meta"].get("not_run", [])}
                                      - set(res["problems"]))}
-    res["manifest"] = parts[0]["manifest"]
-    out.mkdir(parents=True, exist_ok=True)
-    write_json(out / "compare.json", res)
-    atomic_write_text(out / "compare.md", markdown(res))
-    plot(res, out / "compare.png")
+    asked = {q: v for part in parts for q, v in part["manifest"]["config"]["problems"].items()}
+    res["manifest"] = dict(parts[0]["manifest"], config=dict(parts[0]["manifest"]["config"], problems=asked))
+    return res
+
+
+def merge(paths: list[str], out: Path, force: bool = False) -> int:
+    """Combine the problems of several ``compare.json`` files of one study into ``out``."""
+    from jaxforce import ParameterError
+
+    parts = [read_result(p, "--merge", "compare.json files written by python -m tuning.compare") for p in paths]
+    check_parts(paths, parts)
+    res = merged(paths, parts)
+    target = out / "compare.json"
+    if not any(target.exists() and target.samefile(p) for p in paths):  # OUT's own file may be a part
+        old = check_out(out, res["manifest"]["config"], force)
+        lost = sorted(set(old["problems"]) - set(res["problems"])) if old else []
+        if lost:
+            raise ParameterError(f"--out = {str(out)!r} holds problems {lost} that the merged files lack; "
+                                 f"allowed: name {target} in --merge too, or --force to replace it")
+    write_study(writable(out), res)
     print(f"merged {len(parts)} studies into {out / 'compare.md'}")
     return 0
 
@@ -451,15 +474,23 @@ def main(argv=None) -> int:
     return guarded("python -m tuning.compare", lambda: _main(argv))
 
 
-def _main(argv) -> int:
+def _parser():
     from jaxforce.validation import Parser  # usage errors in one line, exit code 2
+
     ap = Parser(prog="python -m tuning.compare", description=__doc__.splitlines()[0])
-    ap.add_argument("--problems", default=",".join(DEFAULT_PROBLEMS), help=f"comma-separated subset of {list(PROBLEMS)}")
-    ap.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated subset of {list(METHODS)}")
-    ap.add_argument("--seeds", type=int, default=5, help="number of run seeds (0 .. N-1), >= 1")
+    # the study's defaults are applied in study_args: None says that a flag was not given (see --merge)
+    ap.add_argument("--problems", default=None, help=f"comma-separated subset of {list(PROBLEMS)}, each at most "
+                                                     f"once (default: {','.join(DEFAULT_PROBLEMS)})")
+    ap.add_argument("--methods", default=None, help=f"comma-separated subset of {list(METHODS)}, each at most once "
+                                                    "(default: all)")
+    ap.add_argument("--seeds", type=int, default=None, help="number of run seeds (0 .. N-1), >= 1 (default: 5)")
     ap.add_argument("--budget", type=int, default=None,
                     help="simulations per run (default: each problem config's baseline.budget)")
-    ap.add_argument("--out", default="tuning/results/compare", help="output folder")
+    ap.add_argument("--out", default="tuning/results/compare",
+                    help="output folder; one holding another study's compare.json is refused (see --force), one "
+                         "holding this study's keeps the problems it completed")
+    ap.add_argument("--force", action="store_true",
+                    help="replace OUT's compare.json even when it is another study's, and recompute every problem")
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("--train-objective", action="append", default=[], metavar="KEY=VALUE",
                     help="train the gradient methods on a surrogate: replace this field of each problem's "
@@ -470,32 +501,47 @@ def _main(argv) -> int:
                          "e.g. guard_scale=1; booleans as true/false); pycma's settings are its [baseline], "
                          "but batch_size and resample_noise set the training draws, which pycma shares")
     ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
-                    help="only merge the problems of these compare.json files (runs of disjoint --problems, e.g. "
-                         "in parallel processes) into OUT's compare.json/md/png")
-    a = ap.parse_args(argv)
-    if a.merge:
-        return merge(a.merge, Path(a.out))
-    import jaxforce
+                    help="only merge the problems of these compare.json files (runs of one study with disjoint "
+                         "--problems, e.g. in parallel processes) into OUT's compare.json/md/png; takes no study "
+                         "flag (--problems, --methods, --seeds, --budget, --train-objective, --optimizer)")
+    return ap
 
-    jaxforce.xla_env.apply(fast=True)
-    import jax
 
-    jax.config.update("jax_enable_x64", True)
-    import os
-
+def refuse_study_flags(a) -> None:
+    """``--merge`` takes the study from its files: refuse a study flag that it would ignore."""
     from jaxforce import ParameterError
-    from jaxforce.io import atomic_write_text, manifest, write_json
 
-    # every check before anything compiles
-    probs = [p for p in a.problems.split(",") if p]
-    meths = [m for m in a.methods.split(",") if m]
-    bad = [p for p in probs if p not in PROBLEMS] or None
-    if bad or not probs:
-        raise ParameterError(f"--problems = {a.problems!r}; allowed: a comma-separated subset of {list(PROBLEMS)}")
-    if not meths or any(m not in METHODS for m in meths):
-        raise ParameterError(f"--methods = {a.methods!r}; allowed: a comma-separated subset of {list(METHODS)}")
-    if a.seeds < 1:
-        raise ParameterError(f"--seeds = {a.seeds}; allowed: an integer >= 1")
+    for k in MERGE_IGNORES:
+        v = getattr(a, k)
+        if v is not None and v != []:
+            raise ParameterError(f"--{k.replace('_', '-')} = {v!r} with --merge, which takes the study from its "
+                                 "files; allowed: --merge with only --out, --force and --quiet")
+
+
+def names(text: str, allowed, flag: str) -> list[str]:
+    """The comma-separated names of ``flag``: known ones, each once."""
+    from jaxforce import ParameterError
+
+    got = [n for n in text.split(",") if n]
+    if not got or any(n not in allowed for n in got):
+        raise ParameterError(f"{flag} = {text!r}; allowed: a comma-separated subset of {list(allowed)}")
+    twice = sorted({n for n in got if got.count(n) > 1})
+    if twice:
+        raise ParameterError(f"{flag} = {text!r} names {', '.join(twice)} more than once; allowed: each of "
+                             f"{list(allowed)} at most once")
+    return got
+
+
+def study_args(a):
+    """The checked study of the flags: ``(problems, methods, seeds, train_objective override, optimizer
+    override)``; :class:`ParameterError` on bad input, before anything compiles."""
+    from jaxforce import ParameterError
+
+    probs = names(a.problems or ",".join(DEFAULT_PROBLEMS), PROBLEMS, "--problems")
+    meths = names(a.methods or ",".join(METHODS), METHODS, "--methods")
+    n_seeds = 5 if a.seeds is None else a.seeds
+    if n_seeds < 1:
+        raise ParameterError(f"--seeds = {n_seeds}; allowed: an integer >= 1")
     if a.budget is not None and a.budget < 1:
         raise ParameterError(f"--budget = {a.budget}; allowed: an integer >= 1 (simulations)")
     override = train_objective_override(a.train_objective) if a.train_objective else None
@@ -506,28 +552,63 @@ def _main(argv) -> int:
         check_budget(p, cfg, a.budget, meths)
         if override:
             override(cfg.objective).check()
-    seeds = list(range(a.seeds))
-    t0 = time.perf_counter()
-    load = os.getloadavg()[0]
-    res = {"problems": {}}
-    cmd = "python -m tuning.compare " + " ".join(argv if argv is not None else sys.argv[1:])
+    return probs, meths, list(range(n_seeds)), override, opt_override
+
+
+def _main(argv) -> int:
+    a = _parser().parse_args(argv)
+    if a.merge:
+        refuse_study_flags(a)
+        return merge(a.merge, Path(a.out), force=a.force)
+    import jaxforce
+
+    jaxforce.xla_env.apply(fast=True)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+
+    # every check before anything compiles
+    probs, meths, seeds, override, opt_override = study_args(a)
+    config = {"problems": {q: PROBLEMS[q] for q in probs}, "methods": meths, "seeds": seeds, "budget": a.budget,
+              "samples": SAMPLES, "optimizer": a.optimizer, "train_objective": a.train_objective}
     out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    for i, p in enumerate(probs):
-        res["problems"][p] = run_problem(p, PROBLEMS[p], seeds, a.budget, meths, progress=not a.quiet,
-                                         train_objective=override, optimizer=opt_override)
-        # Written after every problem: an interrupted study keeps the problems it finished.
-        res["meta"] = {"command": cmd.strip(), "seeds": seeds, "wall_s": time.perf_counter() - t0,
-                       "load_start": load, "load_end": os.getloadavg()[0], "cpu_count": os.cpu_count(),
-                       "cpu_s": time.process_time(), "not_run": probs[i + 1:]}
-        res["manifest"] = manifest({"problems": {q: PROBLEMS[q] for q in probs}, "methods": meths, "seeds": seeds,
-                                    "budget": a.budget, "samples": SAMPLES, "optimizer": a.optimizer,
-                                    "train_objective": a.train_objective}, seeds[0])
-        write_json(out / "compare.json", res)
-        atomic_write_text(out / "compare.md", markdown(res))
-        plot(res, out / "compare.png")
+    old = check_out(out, config, a.force)
+    writable(out)
+    cmd = "python -m tuning.compare " + " ".join(argv if argv is not None else sys.argv[1:])
+    res = run_study(cmd.strip(), config, out, old, a.budget, progress=not a.quiet, train_objective=override,
+                    optimizer=opt_override)
     print(f"wrote {out / 'compare.md'}, compare.json, compare.png ({res['meta']['wall_s'] / 60:.1f} min)")
     return 0
+
+
+def run_study(cmd: str, config: dict, out: Path, old: dict | None, budget, progress: bool, train_objective,
+              optimizer) -> dict:
+    """Run the problems of ``config`` in turn, writing OUT's files after each (an interrupted study keeps
+    the problems it finished); those complete in ``old`` (this study's earlier file) are kept, not rerun."""
+    import os
+
+    from jaxforce.io import manifest
+
+    probs, seeds = list(config["problems"]), config["seeds"]
+    kept = [p for p in probs if old and p in old["problems"]]
+    t0, load = time.perf_counter(), os.getloadavg()[0]
+    res = {"problems": {}}
+    if kept:
+        res["earlier"] = {k: old[k] for k in ("meta", "manifest", "earlier") if k in old}
+    for i, p in enumerate(probs):
+        if p in kept:
+            print(f"[{p}] complete in {out / 'compare.json'} from an earlier run of this study: kept "
+                  "(--force recomputes it)", flush=True)
+            res["problems"][p] = old["problems"][p]
+        else:
+            res["problems"][p] = run_problem(p, PROBLEMS[p], seeds, budget, config["methods"], progress=progress,
+                                             train_objective=train_objective, optimizer=optimizer)
+        res["meta"] = {"command": cmd, "seeds": seeds, "wall_s": time.perf_counter() - t0,
+                       "load_start": load, "load_end": os.getloadavg()[0], "cpu_count": os.cpu_count(),
+                       "cpu_s": time.process_time(), "not_run": probs[i + 1:], "kept": kept}
+        res["manifest"] = manifest(config, seeds[0])
+        write_study(out, res)
+    return res
 
 
 if __name__ == "__main__":
