@@ -155,7 +155,9 @@ def read_record(out_dir: str | Path) -> dict | None:
     return rec
 
 
-def _differences(old: Any, new: Any, prefix: str = "") -> list[str]:
+def differences(old: Any, new: Any, prefix: str = "") -> list[str]:
+    """``path: old -> new`` (``path added`` / ``removed``) for every leaf where two JSON-able configs differ:
+    what a refusal names."""
     if isinstance(old, dict) and isinstance(new, dict):
         out = []
         for k in sorted(set(old) | set(new)):
@@ -165,7 +167,7 @@ def _differences(old: Any, new: Any, prefix: str = "") -> list[str]:
             elif k not in new:
                 out.append(f"{p} removed")
             else:
-                out += _differences(old[k], new[k], p)
+                out += differences(old[k], new[k], p)
         return out
     return [] if canonical(old) == canonical(new) else [f"{prefix or 'config'}: {_short(old)} -> {_short(new)}"]
 
@@ -218,7 +220,7 @@ def prepare(out_dir: str | Path, config: dict, *, command: str, force: bool = Fa
         if rec["command"] != command:
             why = f"holds a `jaxforce {rec['command']}` run, not a `{command}` one"
         else:
-            diffs = _differences(rec.get("config"), config)
+            diffs = differences(rec.get("config"), config)
             why = (f"holds a run with another config (fingerprint {rec['fingerprint']}, this one {fp}; "
                    + ", ".join(diffs[:3]) + (f" and {len(diffs) - 3} more" if len(diffs) > 3 else "") + ")")
         raise ParameterError(f"{where} {why}; use --force to overwrite it, or another --out")

@@ -66,7 +66,7 @@ def test_plan_chunks_shrinks_or_refuses():
     assert chunk == 25 and "chunks of 25" in note
     with pytest.raises(ParameterError, match="at most 25 points"):
         oracle.plan_chunks(100, 1000, 25_000, "refuse")
-    with pytest.raises(ParameterError, match="at most 0 points"):
+    with pytest.raises(ParameterError, match="not even one point fits; allowed: a memory limit of at least 1000000000 bytes"):
         oracle.plan_chunks(1, 10**9, 1e3)
 
 
@@ -289,7 +289,7 @@ def test_box_cli_refuses_another_studys_summary_before_simulating(tmp_path, monk
     monkeypatch.setattr(summary, "box_summary", never)
     assert main(["box", "--n", "2", "--duration", "0.05", "--controller", "proposed", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
-    assert "\n" not in err and "another study" in err and "sample.n 2048 -> 2" in err and "--force" in err, err
+    assert "\n" not in err and "another study" in err and "sample.n: 2048 -> 2" in err and "--force" in err, err
     assert (out / "summary.json").read_text() == before
     # the headline's own study (the shipped summary's sample, frequencies and controllers) may replace it
     headline = box.BoxSample(n=2048, seed=2026, duration=5.0, world="default")

@@ -13,6 +13,7 @@ parameters found a passing point within the budget. ``map.json`` keeps each poin
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 import time
@@ -91,14 +92,23 @@ def _maxae_of(table: dict, controller: str) -> np.ndarray:
     return np.where(np.asarray(table["status_code"])[sel] == OK, m, np.inf)
 
 
-def run_map(design: MapDesign, controllers: Sequence[str] = CONTROLLERS, *, budget: int = 12,
-            robust_set: str = "best", memory_limit: float | None = None, too_large: str = "shrink", progress: bool = False) -> dict:
-    """The oracle map of ``controllers`` over ``design``.
+@dataclasses.dataclass(frozen=True)
+class MapPlan:
+    """What :func:`check_map` found: the robust set files, the two sweeps and the design's membranes."""
 
-    Returns:
-      a dict: ``design`` (column arrays, units in the names), per controller ``oracle``, ``robust``,
-      ``default`` MaxAE arrays in N (``inf``: the run was not ok), ``start`` (the oracle's start on
-      its evaluation run), pass rates, wall times, notes.
+    robust: dict
+    cfg_robust: jaxforce.SweepConfig
+    cfg_default: jaxforce.SweepConfig
+    columns: dict
+    membranes: np.ndarray
+
+
+def check_map(design: MapDesign, controllers: Sequence[str] = CONTROLLERS, *, budget: int = 12,
+              robust_set: str = "best", memory_limit: float | None = None, too_large: str = "shrink") -> MapPlan:
+    """Every check of :func:`run_map` (controllers, design, sizes, memory), before anything compiles.
+
+    Raises:
+      ParameterError: bad input, named.
     """
     for c in controllers:
         if c not in CONTROLLERS:
@@ -110,7 +120,6 @@ def run_map(design: MapDesign, controllers: Sequence[str] = CONTROLLERS, *, budg
     p = jaxforce.plan_sweep(cfg_r)
     names, values = p.design.names, p.design.values
     mem = oracle.membranes_of_design(names, values, design.nu)
-    # every check (sizes, memory) before anything compiles
     from jaxforce.sweep import available_memory
 
     limit = available_memory() if memory_limit is None else float(memory_limit)
@@ -118,42 +127,183 @@ def run_map(design: MapDesign, controllers: Sequence[str] = CONTROLLERS, *, budg
         cfg = oracle.map_config(c, iterations=budget, freq=design.freq, duration=design.duration,
                                 world=design.world, train_seed=design.seed + 1, start=robust_set)
         oracle.plan_chunks(len(mem), oracle.bytes_per_problem(cfg), limit, too_large)
+    return MapPlan(robust, cfg_r, cfg_d, {n: values[:, j].tolist() for j, n in enumerate(names)}, mem)
+
+
+def run_map(design: MapDesign, controllers: Sequence[str] = CONTROLLERS, *, budget: int = 12,
+            robust_set: str = "best", memory_limit: float | None = None, too_large: str = "shrink",
+            progress: bool = False, folder: "MapFolder | None" = None) -> dict:
+    """The oracle map of ``controllers`` over ``design``.
+
+    With a ``folder`` (:func:`open_folder`), the sweeps and each controller's result are written there
+    as they finish, and those an earlier, interrupted run of the same study finished are reused.
+
+    Returns:
+      a dict: ``design`` (column arrays, units in the names), per controller ``oracle``, ``robust``,
+      ``default`` MaxAE arrays in N (``inf``: the run was not ok), ``start`` (the oracle's start on
+      its evaluation run), pass rates, wall times, notes.
+    """
+    plan = check_map(design, controllers, budget=budget, robust_set=robust_set, memory_limit=memory_limit,
+                     too_large=too_large)
+    folder = folder or MapFolder(None)
     t0 = time.perf_counter()
     load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
-    r_rob = jaxforce.run_sweep(cfg_r, None, progress=progress)
-    r_def = jaxforce.run_sweep(cfg_d, None, progress=progress)
-    sweep_s = time.perf_counter() - t0
-    out = {"design": {**dataclasses.asdict(design), "columns": {n: values[:, j].tolist() for j, n in enumerate(names)}},
-           "budget_iterations": budget, "controllers": {}, "notes": [], "sweep_s": sweep_s,
-           "robust_params": robust, "robust_set": robust_set,
-           "commands": {"robust": _sweep_command(design, controllers, robust),
+    sweeps = folder.result("sweeps", _inputs(plan.robust.values()), lambda: _sweeps(plan, controllers, progress))
+    out = {"design": {**dataclasses.asdict(design), "columns": plan.columns},
+           "budget_iterations": budget, "controllers": {}, "notes": [], "sweep_s": sweeps["sweep_s"],
+           "robust_params": plan.robust, "robust_set": robust_set,
+           "commands": {"robust": _sweep_command(design, controllers, plan.robust),
                         "default": _sweep_command(design, controllers, {})}}
     for c in controllers:
-        t1 = time.perf_counter()
-        # every other set a user has for this controller: the box run's other files, the box
-        # config's warm start and the defaults (one forward run per point each)
-        also = [str(oracle.robust_params_file(c, w)) for w in oracle.ROBUST_FILES
-                if w != robust_set and oracle.robust_params_file(c, w).exists()]
-        also += [f for f in summary.start_files([c]).values() if Path(f).exists()] + ["defaults"]
-        pr = oracle.tune_points(c, mem, budget, design.seed, freq=design.freq, duration=design.duration,
-                                world=design.world, start=robust_set, also=also, memory_limit=memory_limit,
-                                too_large=too_large,                                progress=progress)
-        wall = time.perf_counter() - t1
-        rob, dft = _maxae_of(r_rob.table, c), _maxae_of(r_def.table, c)
-        orc = pr.maxae
-        out["notes"] += list(pr.notes)
-        out["controllers"][c] = {
-            "oracle": orc.tolist(), "robust": rob.tolist(), "default": dft.tolist(),
+        also = _other_sets(c, robust_set)
+        files = ([plan.robust[c]] if c in plan.robust else []) + also
+        tune = functools.partial(_tune_controller, c, plan, design, budget, robust_set, also, sweeps, memory_limit,
+                                 too_large, progress)
+        r = folder.result(f"controller-{c}", {"controller": c, **_inputs(files)}, tune)
+        out["notes"] += r.pop("notes")
+        out["controllers"][c] = r
+    if folder.reused:
+        out["notes"].append(f"resumed: {', '.join(folder.reused)} reused from an earlier run of this study in the "
+                            "folder; wall_s counts this invocation only")
+    out.update(wall_s=time.perf_counter() - t0, cores=os.cpu_count(), loadavg_start=load0)
+    return out
+
+
+def _sweeps(plan: MapPlan, controllers: Sequence[str], progress: bool) -> dict:
+    """The robust and default sets' MaxAE per controller and point (the two sweeps), and their wall time."""
+    t0 = time.perf_counter()
+    r_rob = jaxforce.run_sweep(plan.cfg_robust, None, progress=progress)
+    r_def = jaxforce.run_sweep(plan.cfg_default, None, progress=progress)
+    return {"robust": {c: _maxae_of(r_rob.table, c).tolist() for c in controllers},
+            "default": {c: _maxae_of(r_def.table, c).tolist() for c in controllers},
+            "sweep_s": time.perf_counter() - t0}
+
+
+def _other_sets(controller: str, robust_set: str) -> list[str]:
+    """Every other set a user has for ``controller``: the box run's other files, the box config's warm
+    start and the defaults (one forward run per point each)."""
+    also = [str(oracle.robust_params_file(controller, w)) for w in oracle.ROBUST_FILES
+            if w != robust_set and oracle.robust_params_file(controller, w).exists()]
+    return also + [f for f in summary.start_files([controller]).values() if Path(f).exists()] + ["defaults"]
+
+
+def _tune_controller(c: str, plan: MapPlan, design: MapDesign, budget: int, robust_set: str, also: list[str],
+                     sweeps: dict, memory_limit, too_large: str, progress: bool) -> dict:
+    """One controller's entry of the map (its oracle tuned per point; the sweeps' MaxAE beside it)."""
+    t1 = time.perf_counter()
+    pr = oracle.tune_points(c, plan.membranes, budget, design.seed, freq=design.freq, duration=design.duration,
+                            world=design.world, start=robust_set, also=also, memory_limit=memory_limit,
+                            too_large=too_large, progress=progress)
+    rob, dft, orc = np.asarray(sweeps["robust"][c], float), np.asarray(sweeps["default"][c], float), pr.maxae
+    return {"oracle": orc.tolist(), "robust": rob.tolist(), "default": dft.tolist(),
             "start": pr.start_maxae.tolist(), "train_tuned_mN": pr.train_tuned.tolist(),
             "train_start_mN": pr.train_start.tolist(),
             "gains": {k: v.tolist() for k, v in pr.gains.items()},
-            "robust_set": robust.get(c, "defaults (no robust set found)"),
+            "robust_set": plan.robust.get(c, "defaults (no robust set found)"),
             "pass_rate": {"oracle": oracle.pass_rate(orc), "robust": oracle.pass_rate(rob),
                           "default": oracle.pass_rate(dft)},
-            "tune_s": wall,
-        }
-    out.update(wall_s=time.perf_counter() - t0, cores=os.cpu_count(), loadavg_start=load0)
-    return out
+            "tune_s": time.perf_counter() - t1, "notes": list(pr.notes)}
+
+
+def _inputs(files) -> dict:
+    """The parameter files a part reads, each with a hash of its content (a retuned set is not reused)."""
+    import hashlib
+
+    return {"inputs": {str(f): hashlib.sha256(Path(f).read_bytes()).hexdigest()[:16]
+                       for f in files if f != "defaults"}}
+
+
+def study(design: MapDesign, controllers: Sequence[str], budget: int, robust_set: str) -> dict:
+    """What makes two maps the same study (the run folder's config, :mod:`jaxforce.rundir`): the design,
+    the budget, the controllers and the robust set. Memory and chunking options are not in it (a point's
+    result does not depend on its batch)."""
+    d = dataclasses.asdict(design)
+    d.update(nu=float(design.nu), freq=float(design.freq), duration=float(design.duration))
+    return {"design": d, "budget": int(budget), "controllers": list(controllers), "robust_set": robust_set}
+
+
+def _study_of_map(doc: dict) -> dict:
+    """:func:`study` of a written ``map.json``."""
+    d = doc["design"]
+    design = MapDesign(**{f.name: d[f.name] for f in dataclasses.fields(MapDesign)})
+    return study(design, list(doc["controllers"]), doc["budget_iterations"], doc.get("robust_set", "best"))
+
+
+def _check_unrecorded_map(out_dir: Path, config: dict) -> None:
+    """A ``map.json`` written before run folders had a ``run.json`` (the shipped map): only its own study
+    may rewrite it without ``--force``."""
+    import json
+
+    where = f"output folder {str(out_dir)!r}"
+    try:
+        old = _study_of_map(json.loads((out_dir / "map.json").read_text()))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        raise ParameterError(f"{where} holds a map.json this version does not read; use --force to overwrite it, "
+                             "or another --out") from None
+    from jaxforce.rundir import differences
+
+    diffs = differences(old, config)
+    if diffs:
+        raise ParameterError(f"{where} holds the map of another study ({', '.join(diffs[:3])}); use --force to "
+                             "overwrite it, or another --out")
+
+
+def open_folder(out_dir: str | Path, config: dict, *, force: bool = False) -> "MapFolder":
+    """The run folder of a map (:func:`jaxforce.rundir.prepare`, command ``map``), before anything compiles.
+
+    A folder of the same study (``config``, :func:`study`) continues: the parts an interrupted run
+    finished are reused. Another study's folder is refused unless ``force``; a ``map.json`` without
+    ``run.json`` (written by an older version, such as the shipped map) counts as its own study's.
+    """
+    from jaxforce import rundir
+
+    out = Path(out_dir)
+    if not force and out.is_dir() and rundir.read_record(out) is None and (out / "map.json").is_file():
+        _check_unrecorded_map(out, config)
+        force = True  # the same study: its files are rewritten
+    return MapFolder(rundir.prepare(out, config, command="map", force=force, resume="auto"))
+
+
+class MapFolder:
+    """A map's run folder: each finished part (the sweeps, one controller) is a file in ``parts/``,
+    recorded in ``run.json`` as it finishes, so that an interrupted run resumes after it. ``MapFolder(None)``
+    keeps nothing."""
+
+    def __init__(self, rd):
+        self.rd, self.reused = rd, []
+
+    @property
+    def path(self) -> Path:
+        return self.rd.path
+
+    def result(self, name: str, inputs: dict, compute) -> dict:
+        """Part ``name``: read back when an earlier run finished it from the same ``inputs``, else ``compute()``d
+        and recorded."""
+        import json
+
+        from jaxforce.io import write_json
+        from jaxforce.rundir import fingerprint
+
+        if self.rd is None:
+            return compute()
+        fp, rel = fingerprint(inputs), f"parts/{name}.json"
+        if self.rd.part_ok(name, fp):
+            try:
+                value = json.loads((self.rd.path / rel).read_text())
+                self.reused.append(name)
+                return value
+            except (OSError, ValueError):
+                pass  # an unreadable part is computed again
+        value = compute()
+        (self.rd.path / "parts").mkdir(exist_ok=True)
+        write_json(self.rd.path / rel, value)
+        self.rd = self.rd.mark_part(name, fp, [rel])
+        return value
+
+    def record(self, name: str, files: Sequence[Path]) -> None:
+        """Record files written outside :meth:`result` (the map itself), so that a ``--force`` removes them."""
+        if self.rd is not None:
+            self.rd = self.rd.mark_part(name, self.rd.fingerprint, files)
 
 
 def _sweep_command(design: MapDesign, controllers, params_files) -> str:
@@ -265,8 +415,8 @@ def markdown(res: dict, argv: Sequence[str] = ()) -> str:
     return "\n".join(md) + "\n"
 
 
-def write(res: dict, out_dir: str | Path, argv: Sequence[str] = ()) -> list[Path]:
-    """``map.json``, ``map.md`` and ``map.png`` (heatmaps) in ``out_dir``."""
+def write(res: dict, out_dir: str | Path, argv: Sequence[str] = (), folder: MapFolder | None = None) -> list[Path]:
+    """``map.json``, ``map.md`` and ``map.png`` (heatmaps) in ``out_dir`` (recorded in ``folder``'s ``run.json``)."""
     from jaxforce.io import atomic_write_text, ensure_writable_dir, manifest, write_json
 
     from .plots import plot_map
@@ -277,22 +427,86 @@ def write(res: dict, out_dir: str | Path, argv: Sequence[str] = ()) -> list[Path
     write_json(out / "map.json", res)
     png = plot_map(res, out / "map.png")
     atomic_write_text(out / "map.md", markdown(res, argv))
-    return [out / "map.json", out / "map.md", png]
+    files = [out / "map.json", out / "map.md", png]
+    if folder is not None:
+        folder.record("map", files)
+    return files
+
+
+MAP_KEYS = (("design", "kind"), ("design", "n_lam"), ("design", "n_a_hc"), ("design", "nu"), ("design", "seed"),
+            ("design", "freq"), ("design", "duration"), ("design", "world"),
+            ("design", "columns", "membrane.lam"), ("design", "columns", "membrane.a_hc"),
+            ("budget_iterations",), ("controllers",), ("notes",), ("sweep_s",), ("robust_params",),
+            ("commands", "robust"), ("commands", "default"))
+"""The fields of ``map.json`` that ``map.md`` and ``map.png`` are drawn from."""
+CONTROLLER_KEYS = (("oracle",), ("robust",), ("tune_s",), ("pass_rate", "oracle"), ("pass_rate", "robust"),
+                   ("pass_rate", "default"))
+
+
+def _missing(doc, keys) -> str | None:
+    """The first of ``keys`` (paths into nested dicts) that ``doc`` lacks, as ``a.b``; ``None`` if none."""
+    for path in keys:
+        node = doc
+        for k in path:
+            if not isinstance(node, dict) or k not in node:
+                return ".".join(path)
+            node = node[k]
+    return None
+
+
+def _problem(doc) -> str | None:
+    """What keeps ``doc`` (a parsed ``map.json``) from being drawn, or ``None``."""
+    if not isinstance(doc, dict):
+        return f"is a JSON {type(doc).__name__}, not an object"
+    missing = _missing(doc, MAP_KEYS)
+    if missing:
+        return f"lacks {missing}"
+    ctrls = doc["controllers"]
+    if not isinstance(ctrls, dict) or not ctrls:
+        return "has no controllers"
+    missing = next((f"controllers.{c}.{m}" for c, r in ctrls.items() if (m := _missing(r, CONTROLLER_KEYS))), None)
+    if missing:
+        return f"lacks {missing}"
+    n = {len(v) if isinstance(v, list) else -1 for v in doc["design"]["columns"].values()}
+    if len(n) != 1 or min(n) < 1:
+        return "has design.columns that are not lists of one length >= 1"
+    return None
+
+
+def read_map(path: str | Path) -> dict:
+    """A ``map.json`` with every field :func:`markdown` and the plot read.
+
+    Raises:
+      ParameterError: a missing file, not JSON, or a missing field (named).
+    """
+    import json
+
+    f = Path(path)
+    bad = lambda why: ParameterError(f"tissue map: --replot: {str(f)!r} {why}; allowed: a map.json written by "
+                                     "jaxforce map")
+    if not f.is_file():
+        raise bad("does not exist")
+    try:
+        doc = json.loads(f.read_text())
+    except (OSError, ValueError) as exc:
+        raise bad(f"is not readable JSON ({type(exc).__name__})") from None
+    problem = _problem(doc)
+    if problem:
+        raise bad(problem)
+    return doc
 
 
 def replot(out_dir: str | Path) -> list[Path]:
     """Redraw ``map.png`` and rewrite ``map.md`` from ``map.json`` (no simulation; the manifest and its
     command stay the run's)."""
-    import json
-
     from jaxforce.io import atomic_write_text
 
     from .plots import plot_map
 
-    f = Path(out_dir) / "map.json"
-    if not f.exists():
-        raise ParameterError(f"tissue map: --replot: no {str(f)!r}; allowed: a folder written by jaxforce map")
-    res = json.loads(f.read_text())
+    res = read_map(Path(out_dir) / "map.json")
+    manifest = res.get("manifest")
+    text = markdown(res, (manifest.get("argv") if isinstance(manifest, dict) else None) or ())
+    png = plot_map(res, Path(out_dir) / "map.png")
     md = Path(out_dir) / "map.md"
-    atomic_write_text(md, markdown(res, (res.get("manifest") or {}).get("argv") or ()))
-    return [plot_map(res, Path(out_dir) / "map.png"), md]
+    atomic_write_text(md, text)
+    return [png, md]

@@ -92,14 +92,20 @@ def plan_chunks(n_points: int, per_point: int, limit: float, too_large: str = "s
     """
     if too_large not in ("shrink", "refuse"):
         raise ParameterError(f"tissue map: too_large = {too_large!r}; allowed: ['refuse', 'shrink']")
+    if not (math.isfinite(limit) and limit > 0):
+        raise ParameterError(f"tissue map: memory limit (--memory-limit) = {limit!r} bytes is outside the allowed "
+                             "range: a finite number > 0")
     need = n_points * per_point
     if need <= limit:
         return n_points, None
     fit = int(limit // per_point)
     msg = (f"{n_points} points need about {need / 2**20:.0f} MiB in one batched tuning call "
-           f"({per_point / 2**10:.0f} KiB per point) but the memory limit is {limit / 2**20:.0f} MiB")
-    if too_large == "refuse" or fit < 1:
-        raise ParameterError(f"tissue map: {msg}; allowed: at most {max(fit, 0)} points per call "
+           f"({per_point / 2**10:.0f} KiB per point) but the memory limit is {limit / 2**20:.3g} MiB")
+    if fit < 1:  # not even one point: no chunking helps
+        raise ParameterError(f"tissue map: {msg}, so not even one point fits; allowed: a memory limit of at least "
+                             f"{per_point} bytes (one point)")
+    if too_large == "refuse":
+        raise ParameterError(f"tissue map: {msg}; allowed: at most {fit} points per call "
                              "(use --too-large shrink or a smaller design)")
     return fit, f"{msg}: tuned in chunks of {fit} points"
 

@@ -9,6 +9,7 @@ import math
 from pathlib import Path
 from typing import Sequence
 
+from jaxforce.rundir import differences
 from jaxforce.validation import ParameterError
 
 from ..shipped import locate
@@ -193,11 +194,6 @@ def _identity_of(doc: dict) -> dict:
                     list(next(iter(sets.values()))["controllers"]))
 
 
-def _flat(ident: dict) -> dict:
-    return {(f"{k}.{j}" if isinstance(v, dict) else k): (w if isinstance(v, dict) else v)
-            for k, v in ident.items() for j, w in (v.items() if isinstance(v, dict) else [(None, v)])}
-
-
 def check_out(out_dir: str | Path, ident: dict, force: bool = False) -> Path:
     """Before any simulation: ``out_dir`` must be writable, and a ``summary.json`` already there must be
     of the same study (:func:`identity`) unless ``force``; a rerun of the same study replaces it.
@@ -217,9 +213,7 @@ def check_out(out_dir: str | Path, ident: dict, force: bool = False) -> Path:
     except (OSError, ValueError, KeyError, TypeError, AttributeError, StopIteration):
         raise ParameterError(f"{where}: summary.json is not a box summary this version reads; use --force to "
                              "replace it, or another --out") from None
-    flat_old, flat_new = _flat(old), _flat(ident)
-    diffs = [f"{k} {flat_old.get(k)} -> {flat_new.get(k)}" for k in sorted(set(flat_old) | set(flat_new))
-             if flat_old.get(k) != flat_new.get(k)]
+    diffs = differences(old, ident)
     if diffs:
         raise ParameterError(f"{where} holds the box summary of another study ({', '.join(diffs[:3])}); use --force "
                              "to replace it, or another --out")
