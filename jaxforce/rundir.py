@@ -172,6 +172,27 @@ def differences(old: Any, new: Any, prefix: str = "") -> list[str]:
     return [] if canonical(old) == canonical(new) else [f"{prefix or 'config'}: {_short(old)} -> {_short(new)}"]
 
 
+def check_same_study(path: Path, study_of, study: dict, what: str) -> None:
+    """Refuse to replace a result file that no ``run.json`` records (written by an older version, or into a
+    folder shared with other results) unless it is of the same study: ``study_of(doc)`` reads the study
+    from the file's JSON, compared with ``study`` by :func:`differences`. The caller skips this with
+    ``--force``.
+
+    Raises:
+      ParameterError: the file is unreadable, or holds another study (naming what differs).
+    """
+    where = f"output folder {str(Path(path).parent)!r}"
+    try:
+        old = study_of(json.loads(Path(path).read_text()))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, StopIteration):
+        raise ParameterError(f"{where}: {Path(path).name} is not a {what} this version reads; use --force to "
+                             "replace it, or another --out") from None
+    diffs = differences(old, study)
+    if diffs:
+        raise ParameterError(f"{where} holds the {what} of another study ({', '.join(diffs[:3])}); use --force "
+                             "to replace it, or another --out")
+
+
 def _short(v: Any) -> str:
     text = canonical(v)
     return text if len(text) <= 40 else text[:37] + "..."

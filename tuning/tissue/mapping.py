@@ -229,25 +229,6 @@ def _study_of_map(doc: dict) -> dict:
     return study(design, list(doc["controllers"]), doc["budget_iterations"], doc.get("robust_set", "best"))
 
 
-def _check_unrecorded_map(out_dir: Path, config: dict) -> None:
-    """A ``map.json`` written before run folders had a ``run.json`` (the shipped map): only its own study
-    may rewrite it without ``--force``."""
-    import json
-
-    where = f"output folder {str(out_dir)!r}"
-    try:
-        old = _study_of_map(json.loads((out_dir / "map.json").read_text()))
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
-        raise ParameterError(f"{where} holds a map.json this version does not read; use --force to overwrite it, "
-                             "or another --out") from None
-    from jaxforce.rundir import differences
-
-    diffs = differences(old, config)
-    if diffs:
-        raise ParameterError(f"{where} holds the map of another study ({', '.join(diffs[:3])}); use --force to "
-                             "overwrite it, or another --out")
-
-
 def open_folder(out_dir: str | Path, config: dict, *, force: bool = False) -> "MapFolder":
     """The run folder of a map (:func:`jaxforce.rundir.prepare`, command ``map``), before anything compiles.
 
@@ -259,7 +240,7 @@ def open_folder(out_dir: str | Path, config: dict, *, force: bool = False) -> "M
 
     out = Path(out_dir)
     if not force and out.is_dir() and rundir.read_record(out) is None and (out / "map.json").is_file():
-        _check_unrecorded_map(out, config)
+        rundir.check_same_study(out / "map.json", _study_of_map, config, "map")
         force = True  # the same study: its files are rewritten
     return MapFolder(rundir.prepare(out, config, command="map", force=force, resume="auto"))
 

@@ -9,7 +9,7 @@ import math
 from pathlib import Path
 from typing import Sequence
 
-from jaxforce.rundir import differences
+from jaxforce.rundir import check_same_study
 from jaxforce.validation import ParameterError
 
 from ..shipped import locate
@@ -207,16 +207,7 @@ def check_out(out_dir: str | Path, ident: dict, force: bool = False) -> Path:
     f = out / "summary.json"
     if force or not f.exists():
         return out
-    where = f"output folder {str(out)!r}"
-    try:
-        old = _identity_of(json.loads(f.read_text()))
-    except (OSError, ValueError, KeyError, TypeError, AttributeError, StopIteration):
-        raise ParameterError(f"{where}: summary.json is not a box summary this version reads; use --force to "
-                             "replace it, or another --out") from None
-    diffs = differences(old, ident)
-    if diffs:
-        raise ParameterError(f"{where} holds the box summary of another study ({', '.join(diffs[:3])}); use --force "
-                             "to replace it, or another --out")
+    check_same_study(f, _identity_of, ident, "box summary")
     return out
 
 
