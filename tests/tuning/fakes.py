@@ -107,3 +107,25 @@ class Fake:
 
     def loss_and_grad(self, *a, **k):  # pragma: no cover - the clipped legacy path is tested on the simulator
         raise NotImplementedError
+
+
+GAINS = ["gains.mu", "gains.alpha", "gains.beta", "rbf.kappa", "smc.rho", "smc.theta"]
+"""The proposed controller's six tuned gains, as the shipped configs name them."""
+
+
+def config_data(**over) -> dict:
+    """A small tuning config as a dict (``tuning.config.from_dict``): the six gains, 0.2 s runs at 1 Hz, one
+    optimiser step, no baseline; each keyword replaces a table's fields (a dict) or a top-level value."""
+    base = {
+        "tune": {"params": GAINS},
+        "train": {"freqs": [1.0], "duration": 0.2, "seeds": [0]},
+        "heldout": {"freqs": [1.0], "duration": 0.2, "membranes": ["two_layer"], "n_sampled": 0, "seeds": [100]},
+        "optimizer": {"iterations": 1, "lr": 0.1, "eval_every": 0},
+        "baseline": {"method": "none"},
+    }
+    for k, v in over.items():
+        if isinstance(v, dict):
+            base.setdefault(k, {}).update(v)
+        else:
+            base[k] = v
+    return base

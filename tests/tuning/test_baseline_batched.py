@@ -14,25 +14,11 @@ from tuning import config as tconfig
 from tuning.baseline import default_popsize, generations, run_baseline
 
 from ..helpers import assert_tree_allclose
-from .fakes import Fake, scenarios
-
-GAINS = ["gains.mu", "gains.alpha", "gains.beta", "rbf.kappa", "smc.rho", "smc.theta"]
-
+from .fakes import Fake, config_data, scenarios
 
 def _data(**over):
-    base = {
-        "tune": {"params": GAINS},
-        "train": {"freqs": [1.0], "duration": 0.2, "seeds": [0]},
-        "heldout": {"freqs": [1.0], "duration": 0.2, "membranes": ["two_layer"], "n_sampled": 0, "seeds": [100]},
-        "optimizer": {"iterations": 3, "lr": 0.1, "eval_every": 0, "guard": True, "resample_noise": False},
-        "baseline": {"method": "none"},
-    }
-    for k, v in over.items():
-        if isinstance(v, dict):
-            base.setdefault(k, {}).update(v)
-        else:
-            base[k] = v
-    return base
+    return config_data(optimizer={"iterations": 3, "guard": True, "resample_noise": False,
+                                  **over.pop("optimizer", {})}, **over)
 
 
 # -- pycma ---------------------------------------------------------------------------

@@ -15,20 +15,10 @@ import pytest
 from jaxforce import ParameterError
 from tuning import config as tconfig
 
-GAINS = ["gains.mu", "gains.alpha", "gains.beta", "rbf.kappa", "smc.rho", "smc.theta"]
-
+from .fakes import config_data
 
 def _data(**over):
-    base = {
-        "tune": {"params": GAINS},
-        "train": {"freqs": [1.0], "duration": 0.2, "seeds": [0]},
-        "heldout": {"freqs": [1.0], "duration": 0.2, "membranes": ["two_layer"], "n_sampled": 0, "seeds": [100]},
-        "optimizer": {"iterations": 1, "lr": 0.1, "eval_every": 0},
-        "baseline": {"method": "none"},
-    }
-    for k, v in over.items():
-        base.setdefault(k, {}).update(v) if isinstance(v, dict) else base.__setitem__(k, v)
-    return base
+    return config_data(**over)
 
 
 def _main(argv):
