@@ -316,6 +316,17 @@ def git_commit() -> dict | None:
     return {"commit": sha.stdout.strip(), "dirty": bool(st.stdout.strip()) if st.returncode == 0 else None}
 
 
+def command_line() -> list[str]:
+    """The command as typed: ``["jaxforce", ...]`` from the entry point, ``["python", "-m", MODULE, ...]``
+    from ``python -m``, else ``sys.argv`` (a script's)."""
+    orig = list(getattr(sys, "orig_argv", ()))
+    if "-m" in orig[1:3]:
+        return ["python", *orig[orig.index("-m"):]]
+    if sys.argv and Path(sys.argv[0]).name == "jaxforce":
+        return ["jaxforce", *sys.argv[1:]]
+    return list(sys.argv)
+
+
 def manifest(config: dict, seed: int | None = None, **extra: Any) -> dict:
     """A run manifest: config, seed, versions and devices, git commit, command line, XLA_FLAGS, time."""
     return {
@@ -323,7 +334,7 @@ def manifest(config: dict, seed: int | None = None, **extra: Any) -> dict:
         "seed": seed,
         "versions": versions(),
         "git": git_commit(),
-        "argv": list(sys.argv),
+        "argv": command_line(),
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         **extra,

@@ -49,14 +49,13 @@ import dataclasses
 import hashlib
 import json
 import os
-import sys
 import time
 from pathlib import Path
 from typing import Any, Iterable, Literal
 
 import numpy as np
 
-from .io import atomic_write_text, ensure_writable_dir, git_commit
+from .io import atomic_write_text, command_line, ensure_writable_dir, git_commit
 from .validation import ParameterError
 
 RUN_FILE = "run.json"
@@ -275,7 +274,7 @@ def _invocation() -> dict:
     """Who touched the run: the command line, the time, and the jaxforce version and git commit."""
     from ._version import __version__
 
-    return {"argv": list(sys.argv), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "jaxforce_version": __version__,
+    return {"argv": command_line(), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "jaxforce_version": __version__,
             "git": git_commit()}
 
 

@@ -191,3 +191,17 @@ def test_a_file_with_the_old_mislabelled_K2_unit_still_reads(tmp_path):
     (tmp_path / "bad.json").write_text(json.dumps(doc))
     with pytest.raises(jf.ParameterError, match="units.K2 = 'N/s'"):
         read_params_file(tmp_path / "bad.json")
+
+
+def test_the_command_line_as_typed(monkeypatch):
+    """Manifests recorded the entry point's full path (/.../bin/jaxforce) or a module file for python -m."""
+    import sys
+
+    from jaxforce.io import command_line
+
+    monkeypatch.setattr(sys, "argv", ["/venv/bin/jaxforce", "sweep", "--lhs", "8"])
+    monkeypatch.setattr(sys, "orig_argv", ["/venv/bin/python3", "/venv/bin/jaxforce", "sweep", "--lhs", "8"])
+    assert command_line() == ["jaxforce", "sweep", "--lhs", "8"]
+    monkeypatch.setattr(sys, "argv", ["/repo/tuning/compare.py", "--seeds", "1"])
+    monkeypatch.setattr(sys, "orig_argv", ["python3", "-m", "tuning.compare", "--seeds", "1"])
+    assert command_line() == ["python", "-m", "tuning.compare", "--seeds", "1"]
