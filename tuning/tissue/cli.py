@@ -125,10 +125,10 @@ def run(args) -> int:
     design = _design(args, mapping)
     controllers = tuple(args.controllers or mapping.CONTROLLERS)
     kw = dict(budget=args.budget, robust_set=args.robust, memory_limit=args.memory_limit, too_large=args.too_large)
-    mapping.check_map(design, controllers, **kw)  # bad input, then the output folder, before anything compiles
+    plan = mapping.check_map(design, controllers, **kw)  # bad input, then the output folder, before anything compiles
     folder = mapping.open_folder(args.out, mapping.study(design, controllers, args.budget, args.robust),
                                  force=args.force)
-    res = mapping.run_map(design, controllers, **kw, progress=not args.quiet, folder=folder)
+    res = mapping.run_map(design, controllers, **kw, progress=not args.quiet, folder=folder, plan=plan)
     if folder.reused:
         print(f"jaxforce map: note: reused {', '.join(folder.reused)} from an earlier run in {folder.path}",
               file=sys.stderr)

@@ -132,19 +132,20 @@ def check_map(design: MapDesign, controllers: Sequence[str] = CONTROLLERS, *, bu
 
 def run_map(design: MapDesign, controllers: Sequence[str] = CONTROLLERS, *, budget: int = 12,
             robust_set: str = "best", memory_limit: float | None = None, too_large: str = "shrink",
-            progress: bool = False, folder: "MapFolder | None" = None) -> dict:
+            progress: bool = False, folder: "MapFolder | None" = None, plan: MapPlan | None = None) -> dict:
     """The oracle map of ``controllers`` over ``design``.
 
     With a ``folder`` (:func:`open_folder`), the sweeps and each controller's result are written there
     as they finish, and those an earlier, interrupted run of the same study finished are reused.
+    ``plan``: what :func:`check_map` returned for these arguments, when the caller checked them already.
 
     Returns:
       a dict: ``design`` (column arrays, units in the names), per controller ``oracle``, ``robust``,
       ``default`` MaxAE arrays in N (``inf``: the run was not ok), ``start`` (the oracle's start on
       its evaluation run), pass rates, wall times, notes.
     """
-    plan = check_map(design, controllers, budget=budget, robust_set=robust_set, memory_limit=memory_limit,
-                     too_large=too_large)
+    plan = plan or check_map(design, controllers, budget=budget, robust_set=robust_set, memory_limit=memory_limit,
+                             too_large=too_large)
     folder = folder or MapFolder(None)
     t0 = time.perf_counter()
     load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
