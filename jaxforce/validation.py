@@ -93,6 +93,15 @@ def check_choice(where: str, name: str, value: Any, choices: tuple[str, ...] | l
         raise ParameterError(f"{where}.{name} = {value!r} is not one of {sorted(choices)}")
 
 
+def check_list(where: str, name: str, value: Any) -> None:
+    """Raise :class:`ParameterError` unless ``value`` is a list or tuple: a config string where a list goes
+    (``controllers = "proposed"``) would otherwise be read character by character."""
+    if not isinstance(value, (list, tuple)):
+        kind = "a string" if isinstance(value, str) else f"a {type(value).__name__}"
+        raise ParameterError(f"{where}.{name} = {value!r} must be a list: it is {kind}; allowed: a list (a TOML "
+                             f"array), e.g. [{value!r}]")
+
+
 def check_int(where: str, name: str, value: Any, lo: int, hi: int | None = None) -> None:
     """Raise :class:`ParameterError` unless ``value`` is an integer in ``[lo, hi]``."""
     if not isinstance(value, (int, np.integer)) or isinstance(value, bool):

@@ -38,6 +38,7 @@ import jaxforce
 from jaxforce import ParameterError
 from jaxforce.analysis.certificate import FORCES
 from jaxforce.io import read_mapping
+from jaxforce.validation import check_list
 
 from .reparam import Reparam
 from .shipped import locate
@@ -56,18 +57,12 @@ def _choice(where: str, name: str, v: Any, choices: tuple[str, ...]) -> None:
         raise ParameterError(f"{where}.{name} = {v!r} is not one of {list(choices)}")
 
 
-def _check_list(where: str, name: str, v: Any) -> None:
-    """A field that must be a list (a TOML array): a string or a scalar is refused, not split or iterated."""
-    if not isinstance(v, (list, tuple)):
-        raise ParameterError(f"{where}.{name} = {v!r} must be a list (a TOML array, e.g. [a, b]); "
-                             f"allowed: a list, not a {type(v).__name__}")
-
-
 def _check_list_fields(obj: Any, where: str) -> None:
-    """Every field of dataclass ``obj`` whose default is a tuple holds a list or tuple (:func:`_check_list`)."""
+    """Every field of dataclass ``obj`` whose default is a tuple holds a list or tuple
+    (:func:`jaxforce.validation.check_list`)."""
     for f in dataclasses.fields(obj):
         if isinstance(f.default, tuple):
-            _check_list(where, f.name, getattr(obj, f.name))
+            check_list(where, f.name, getattr(obj, f.name))
 
 
 def _is_number_tree(v: Any) -> bool:
@@ -645,12 +640,12 @@ def check(cfg: TuneConfig, *, baseline: bool = True) -> Reparam:
     if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or cfg.seed < 0:
         raise ParameterError(f"config.seed = {cfg.seed!r} must be an integer >= 0")
     _choice("config", "dtype", cfg.dtype, ("float32", "float64"))
-    _check_list("tune", "params", cfg.params)
+    check_list("tune", "params", cfg.params)
     for n in cfg.params:
         if not isinstance(n, str):
             raise ParameterError(f"tune.params: {n!r} must be a parameter path (a string, e.g. \"gains.mu\")")
     if cfg.rbf_box != ():
-        _check_list("tune", "rbf_box", cfg.rbf_box)
+        check_list("tune", "rbf_box", cfg.rbf_box)
     for name in ("bounds", "transforms"):
         _table("tune", name, getattr(cfg, name))
     cfg.train.check("train")

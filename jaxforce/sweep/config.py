@@ -15,7 +15,7 @@ from typing import Any, Iterable
 
 from ..analysis.status import StatusThresholds, thresholds_from
 from ..plotting import check_dpi
-from ..validation import ParameterError, check_choice, check_int, check_range
+from ..validation import ParameterError, check_choice, check_int, check_list, check_range
 from .design import Axis, Range, count, number
 from .targets import canonical
 
@@ -99,9 +99,8 @@ class SweepConfig:
     def __post_init__(self):
         w = "SweepConfig"
         for name in ("controllers", "formats", "heatmap", "grid", "ranges", "params_files"):
-            v = getattr(self, name)
-            if isinstance(v, str):  # would be read character by character
-                raise ParameterError(f"{w}.{name} = {v!r} is a string; allowed: a list, e.g. [{v!r}]")
+            if getattr(self, name) is not None:  # heatmap may be None
+                check_list(w, name, getattr(self, name))
         for name, lo, hi, lo_open in _NUMBERS:
             v = number(f"{w}.{name}", getattr(self, name))
             check_range(w, name, v, lo, hi, lo_open=lo_open, hi_open=name == "cvar_alpha")
