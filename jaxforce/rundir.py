@@ -168,7 +168,10 @@ def differences(old: Any, new: Any, prefix: str = "") -> list[str]:
             else:
                 out += differences(old[k], new[k], p)
         return out
-    return [] if canonical(old) == canonical(new) else [f"{prefix or 'config'}: {_short(old)} -> {_short(new)}"]
+    if canonical(old) == canonical(new):
+        return []
+    a, b = _short_pair(canonical(old), canonical(new))
+    return [f"{prefix or 'config'}: {a} -> {b}"]
 
 
 def check_same_study(path: Path, study_of, study: dict, what: str) -> None:
@@ -192,9 +195,18 @@ def check_same_study(path: Path, study_of, study: dict, what: str) -> None:
                              "to replace it, or another --out")
 
 
-def _short(v: Any) -> str:
-    text = canonical(v)
-    return text if len(text) <= 40 else text[:37] + "..."
+def _short_pair(a: str, b: str, width: int = 40) -> tuple[str, str]:
+    """Two differing texts cut to about ``width`` characters each, both from a little before the first
+    character where they differ (so two long paths show their differing parts, not their common start)."""
+    k = next((i for i, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
+    start = max(0, k - 8) if max(len(a), len(b)) > width else 0
+
+    def cut(t: str) -> str:
+        head = "..." if start else ""
+        rest = t[start:]
+        return head + (rest if len(head + rest) <= width else rest[:width - len(head) - 3] + "...")
+
+    return cut(a), cut(b)
 
 
 def prepare(out_dir: str | Path, config: dict, *, command: str, force: bool = False,
