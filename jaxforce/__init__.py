@@ -8,6 +8,7 @@ from __future__ import annotations
 from .world.contact import MEMBRANES, Membrane, contact_force, membrane, safe_pow
 from .controllers import (
     ControlAux,
+    Controller,
     FeedbackGains,
     Composed,
     Feedback,

@@ -54,11 +54,12 @@ from .analysis.status import (  # noqa: F401  (re-exported: the status codes liv
 from .world import plant as plant_mod
 from ._xla.hints import active as hints_active, loop_hints
 from .world.contact import contact_force, static_exponent
-from .controllers.base import Controller, Measurement, RefSample, check_params_type
+from .controllers.base import Controller, Measurement, RefSample
 from .world.drive import drive_output
 from .reference import Reference, evaluate
 from .world.sensors import amplifier_update, measure_force, measure_position
 from .validation import ParameterError, _concrete, check_int, check_range
+from .arguments import NUMERIC, check_controller, check_params, check_world, key_of, refuse, static_count
 from .world.presets import World, check_start
 from ._xla.flags import warn_if_slow_cpu_loops
 
@@ -468,6 +469,31 @@ def _simulate(
     return SimResult(traj, acc, status, ps, cs, diagnosis, final)
 
 
+def _check_simulate(controller, params, world, reference, duration, n_steps, x0, options, horizon) -> int:
+    """The argument checks of :func:`simulate`, in argument order; returns the number of steps."""
+    check_controller(controller, "simulate")
+    check_params(controller, params, "simulate")
+    check_world(world, "simulate")
+    if not isinstance(reference, Reference):
+        raise refuse("simulate", "reference", reference, "a jaxforce.Reference, e.g. jaxforce.sinusoid(0.5)")
+    if n_steps is None:
+        d = 5.0 if duration is None else duration
+        if isinstance(d, jax.core.Tracer) or not isinstance(d, NUMERIC) or isinstance(d, bool) or np.ndim(d):
+            raise refuse("simulate", "duration", d, "a static Python number of seconds (it fixes the scan length: "
+                          "pass it outside jit, or mark it static with jax.jit(..., static_argnames=...)), "
+                          f"in [Ts = {world.Ts:g}, 1e5] s")
+        n_steps = n_steps_for(float(d), world)
+    static_count("simulate", "n_steps", n_steps)
+    check_int("simulate", "n_steps", n_steps, 1, 10**8)
+    static_count("simulate", "horizon", horizon)
+    if not isinstance(x0, NUMERIC) or np.shape(x0) != ():
+        raise refuse("simulate", "x0", x0, "a number (the initial position, m), or a 0-d array (vmap over starts "
+                      "for a batch)")
+    if not isinstance(options, SimOptions):
+        raise refuse("simulate", "options", options, "a jaxforce.SimOptions, e.g. SimOptions(record=False)")
+    return n_steps
+
+
 def simulate(
     controller: Controller,
     params: Any,
@@ -503,11 +529,17 @@ def simulate(
       params: its parameter pytree.
       world: plant, membrane, sensors and timing.
       reference: force reference.
-      key: PRNG key for the force-sensor noise (default ``PRNGKey(0)``).
-      duration: simulated time, s (default 5 s); or give ``n_steps``.
-      n_steps: number of control steps (overrides ``duration``).
-      x0: initial position, m (0: touching the membrane; < 0: out of contact), inside the stage travel
-        ``world.plant.travel`` (checked when concrete).
+      key: PRNG key for the force-sensor noise (``jax.random.PRNGKey(seed)`` or ``jax.random.key(seed)``),
+        or an integer seed (a Python int or a 0-d integer array, which may be traced), used as
+        ``jax.random.PRNGKey(seed)``: ``key=3`` is ``key=jax.random.PRNGKey(3)``. Default ``PRNGKey(0)``.
+      duration: simulated time, s (default 5 s); or give ``n_steps``. Static: a Python number, not a
+        traced value (the number of steps fixes the length of the scan, so it cannot depend on a value
+        under ``jit``; pass it through ``static_argnames`` or a closure).
+      n_steps: number of control steps (overrides ``duration``); static, a Python int, as ``duration``
+        (and ``horizon``).
+      x0: initial position, m (0: touching the membrane; < 0: out of contact), a number or 0-d array
+        (``vmap`` over starts for a batch), inside the stage travel ``world.plant.travel`` (checked when
+        concrete).
       options: :class:`SimOptions`.
       allow_unstable: simulate gains that fail the controller's static
         stability test (Hurwitz) instead of refusing them.
@@ -534,14 +566,16 @@ def simulate(
       init.k + n_steps - 1`` of the run: the carried detectors see them all).
 
     Raises:
-      ParameterError: bad step count, horizon or noise shape, a start off the stage, or gains that fail
-        the stability test.
+      ParameterError: before anything compiles, one line naming the argument, what it got and what is
+        allowed: an argument of the wrong kind (a controller name instead of a controller, a world or
+        reference that is not one, a key that is neither a key nor a seed), a traced ``duration``,
+        ``n_steps`` or ``horizon``, an ``x0`` or params leaf of the wrong shape (params: the shapes of the
+        controller's ``default_params()``, sizes such as the number of RBF centres free), a bad step
+        count, horizon or noise shape, a start off the stage, or gains that fail the stability test.
+        Only Python types and static shapes are checked, never traced values.
     """
     warn_if_slow_cpu_loops()
-    if n_steps is None:
-        n_steps = n_steps_for(5.0 if duration is None else duration, world)
-    check_int("simulate", "n_steps", n_steps, 1, 10**8)
-    check_params_type(controller, params, "simulate")
+    n_steps = _check_simulate(controller, params, world, reference, duration, n_steps, x0, options, horizon)
     if init is None and _concrete(x0) is not None and np.ndim(x0) == 0:
         check_start(world, x0)  # a start off the stage would run, and diverge (traced x0: checked by the caller)
     if init is not None and not isinstance(init, LoopState):
@@ -561,9 +595,7 @@ def simulate(
     if check is not None and not allow_unstable:
         check(params)
     if noise is None:
-        if key is None:
-            key = jax.random.PRNGKey(0)
-        noise = jax.random.normal(key, (horizon,), dtype=jnp.result_type(float))
+        noise = jax.random.normal(key_of(key), (horizon,), dtype=jnp.result_type(float))
     elif np.shape(noise)[-1:] != (horizon,):
         raise ParameterError(f"simulate: noise must have shape ({horizon},); got {np.shape(noise)}")
     return _simulate(

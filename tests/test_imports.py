@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # Layers, lowest first: a module may import from its own layer or a lower one only.
 LAYERS = [
     ("base", ("jaxforce._version", "jaxforce.validation", "jaxforce._pytree", "jaxforce._xla", "jaxforce.paths", "jaxforce.units")),
-    ("model", ("jaxforce.world", "jaxforce.reference", "jaxforce.controllers")),
+    ("model", ("jaxforce.world", "jaxforce.reference", "jaxforce.controllers", "jaxforce.arguments")),
     ("loop", ("jaxforce.simulate", "jaxforce.analysis.status")),  # the status detectors run inside the scan
     ("runner", ("jaxforce.batch", "jaxforce.analysis")),
     ("services", ("jaxforce.io", "jaxforce.rundir", "jaxforce.plotting", "jaxforce.export", "jaxforce.runs",

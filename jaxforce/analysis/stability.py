@@ -30,19 +30,42 @@ report is OK only when every evaluated verdict passes.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..controllers.base import check_params_type
 from ..controllers.compose import LearningParams
 from ..controllers.feedback import FeedbackGains, check_hurwitz, error_model, hurwitz  # noqa: F401 (check_hurwitz: re-exported)
 from ..controllers.lyapunov import solve_lyapunov
 from ..controllers.smc import SMC
+from ..arguments import check_controller, check_params, check_world, describe
+from ..validation import ParameterError, check_range
 from ..world.presets import World
 from .certificate import FORCES, SETTLE, is_linear, linear_part, linearise, settled as _settled
 from .metrics import from_accumulators
+from ..paths import leaf_paths, set_paths
+
+CERTIFICATE_VERDICTS = ("property1", "lyapunov", "sampled_loop", "theorem1")
+"""The verdicts of :func:`stability_report` that certify gains (where they apply): the tuner's certificate
+(``tuning.certify``) and ``jaxforce export``'s check. Not ``euler``: the Euler discretisation of the
+continuous error model approximates the loop whose exact discrete-time test, the sampled-loop radius of
+the loop as implemented, is in the certificate; it stays in the report."""
+
+
+def theorem1_applies(controller: Any) -> bool:
+    """Whether ``controller`` has the adaptive SMC that Theorem 1 (and its condition fraction) is about."""
+    return any(isinstance(p, SMC) for p in getattr(controller, "pieces", ()))
+
+
+def exact_sign(params: Any) -> Any:
+    """``params`` with the exact sign (SMC boundary layer ``smc.boundary = 0``) where they have one: the gains
+    as they are certified and run on hardware."""
+    if "smc.boundary" in leaf_paths(params):
+        return set_paths(params, {"smc.boundary": 0.0})
+    return params
 
 THEOREM1_MIN_FRACTION = 0.95
 """Default pass criterion of the Theorem 1 verdict: share of steps with ``rho_hat >= |eps|``."""
@@ -264,6 +287,23 @@ def theorem1_check(result) -> dict:
     return out
 
 
+def _check_report(controller, params, world: World, forces, theorem1_min_fraction) -> None:
+    """The argument checks of :func:`stability_report` (those of :func:`jaxforce.simulate` for the same arguments)."""
+    check_controller(controller, "stability_report")
+    check_params(controller, params, "stability_report")
+    check_world(world, "stability_report")
+    listed = isinstance(forces, Sequence) and not isinstance(forces, (str, bytes))
+    if not (listed or isinstance(forces, (np.ndarray, jax.Array)) and np.ndim(forces) == 1):
+        example = f"({forces!r},)" if isinstance(forces, (int, float)) else "(0.05, 0.1)"
+        raise ParameterError(f"stability_report: forces: got {describe(forces)}; allowed: a sequence of operating "
+                             f"forces in (0, 10] N, e.g. {example}")
+    for i, F0 in enumerate(forces):
+        if isinstance(F0, bool) or not isinstance(F0, (int, float, np.number, np.ndarray, jax.Array)) or np.ndim(F0):
+            raise ParameterError(f"stability_report: forces[{i}]: got {describe(F0)}; allowed: a number in (0, 10] N")
+        check_range("stability_report", f"forces[{i}]", F0, 0.0, 10.0, lo_open=True)  # loop_radius's range
+    check_range("stability_report", "theorem1_min_fraction", theorem1_min_fraction, 0.0, 1.0)
+
+
 def stability_report(
     controller,
     params: Any,
@@ -279,13 +319,16 @@ def stability_report(
       params: its parameters (concrete values).
       world: the world (its timing, delay and membrane enter the sampled-loop check).
       result: optional :class:`~jaxforce.simulate.SimResult` for the Theorem 1 verdict.
-      forces: operating forces, N, for the linearised sampled loop.
+      forces: operating forces, N, for the linearised sampled loop: a sequence (empty: the verdict is
+        n/a) of finite forces in ``(0, 10]`` N, the range of :func:`~jaxforce.analysis.certificate.loop_radius`
+        (the Hunt-Crossley stiffness vanishes at 0 N: there is no loop to linearise).
       theorem1_min_fraction: pass criterion of the Theorem 1 verdict, in ``[0, 1]``.
-    """
-    from ..validation import check_range
 
-    check_range("stability_report", "theorem1_min_fraction", theorem1_min_fraction, 0.0, 1.0)
-    check_params_type(controller, params, "stability_report")
+    Raises:
+      ParameterError: a controller, world or params of the wrong kind, a force outside ``(0, 10]`` N or
+        not finite, or ``theorem1_min_fraction`` outside ``[0, 1]``; before anything is linearised.
+    """
+    _check_report(controller, params, world, forces, theorem1_min_fraction)
     rep = StabilityReport(controller=getattr(controller, "name", str(controller)),
                           theorem1_min_fraction=float(theorem1_min_fraction))
     if isinstance(params, LearningParams):
@@ -310,7 +353,7 @@ def stability_report(
             how = "its equilibrium solve did not converge" if is_linear(lin_ctrl) else f"it had not settled after {SETTLE:g} s"
             rep.notes.append(f"F0 = {F0:g} N: the linearised loop is not within 1 % of F0 ({how}); "
                              "its radius is taken as at least 1 + the relative force error: not certified")
-    rep.theorem1_applies = any(isinstance(p, SMC) for p in getattr(controller, "pieces", ()))
+    rep.theorem1_applies = theorem1_applies(controller)
     if result is not None:
         rep.theorem1 = theorem1_check(result)
         if not rep.theorem1_applies:

@@ -85,7 +85,11 @@ class Controller(Protocol):
         """The parameter pytree of the hand-tuned defaults."""
 
     def check(self, params: Any) -> None:
-        """Raise :class:`jaxforce.ParameterError` for parameters the controller's static stability test refuses."""
+        """Raise :class:`jaxforce.ParameterError` for parameters the controller's static stability test refuses.
+
+        Called by :func:`jaxforce.simulate` on every run, also under ``jit``, ``vmap`` and ``grad``, where the
+        leaves are tracers: test only what needs no concrete value (types, static shapes), or skip the value
+        test for a tracer (``isinstance(x, jax.core.Tracer)``)."""
 
     def init(self, params: Any) -> Any:
         """The initial state pytree."""
