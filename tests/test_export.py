@@ -105,3 +105,77 @@ def test_the_yaml_export_reads_back_as_a_parameter_file(tmp_path, tuned, capsys)
     assert main(["simulate", "--controller", "proposed", "--params", str(pid), "--duration", "0.05", "--out",
                  str(tmp_path / "r2")]) == 2
     assert "is for controller 'pid_dob', not 'proposed'" in capsys.readouterr().err
+
+
+SHIPPED = "tuning/results/tissue_box/proposed/best_params.json"  # certified: true, passes the nominal certificate
+
+
+@pytest.fixture
+def limit_cycling(tmp_path):
+    # the shipped set with alpha = 1 s, beta = 1e5 1/s: Hurwitz, but the sampled loop's radius is 1.5-4.3
+    doc = json.loads(open(SHIPPED).read())
+    doc["params"]["gains"].update(alpha=1.0, beta=1e5)
+    path = tmp_path / "ab.json"
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def test_export_refuses_gains_that_pass_hurwitz_but_fail_the_certificate(tmp_path, limit_cycling, capsys):
+    out = tmp_path / "ab.h"
+    assert main(["export", "--params", str(limit_cycling), "--format", "c-header", "--out", str(out)]) == 2
+    cap = capsys.readouterr()
+    assert not out.exists() and cap.out == ""
+    assert cap.err.count("\n") == 1 and "sampled-loop radius" in cap.err and "at 0.1 N" in cap.err
+    assert "allowed: < 1" in cap.err and "--allow-unstable" in cap.err and "Hurwitz" not in cap.err
+    for fmt in ("json", "yaml"):
+        assert main(["export", "--params", str(limit_cycling), "--format", fmt]) == 2
+        assert capsys.readouterr().out == ""
+
+
+def test_allow_unstable_writes_the_warning_into_every_format(tmp_path, limit_cycling, capsys):
+    out = tmp_path / "ab.h"
+    assert main(["export", "--params", str(limit_cycling), "--format", "c-header", "--out", str(out),
+                 "--allow-unstable"]) == 0
+    assert "WARNING: NOT CERTIFIED" in capsys.readouterr().err
+    warn = [ln for ln in out.read_text().splitlines() if "WARNING" in ln]
+    assert len(warn) == 1 and warn[0].startswith("/* WARNING: NOT CERTIFIED") and warn[0].endswith("*/")
+    assert "sampled-loop radius" in warn[0]
+    assert main(["export", "--params", str(limit_cycling), "--format", "yaml", "--allow-unstable"]) == 0
+    y = capsys.readouterr().out.splitlines()
+    assert y[1].startswith("# WARNING: NOT CERTIFIED") and "sampled-loop radius" in y[1]
+    assert main(["export", "--params", str(limit_cycling), "--format", "json", "--allow-unstable"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["certified"] is False and "sampled-loop radius" in doc["note"]
+    again = tmp_path / "again.json"
+    again.write_text(json.dumps(doc))
+    assert main(["export", "--params", str(again)]) == 2  # the warning survives a re-export
+    assert "not certified on its tuning worlds" in capsys.readouterr().err
+
+
+def test_a_file_marked_certified_false_is_refused(tmp_path, capsys):
+    doc = json.loads(open(SHIPPED).read())
+    doc.update(certified=False, worst_radius={"train": 0.99, "heldout": 1.013})
+    path = tmp_path / "uncertified.json"
+    path.write_text(json.dumps(doc))
+    assert main(["export", "--params", str(path), "--format", "c-header"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not certified on its tuning worlds" in err and "heldout 1.013" in err
+    assert main(["export", "--params", str(path), "--format", "c-header", "--allow-unstable"]) == 0
+    cap = capsys.readouterr()
+    assert "/* WARNING: NOT CERTIFIED" in cap.out and "tuning worlds" in cap.out and "WARNING" in cap.err
+
+
+def test_a_certified_shipped_file_exports_without_warning(tmp_path, capsys):
+    out = tmp_path / "jf_gains.h"
+    assert main(["export", "--params", SHIPPED, "--format", "c-header", "--out", str(out)]) == 0
+    assert "WARNING" not in capsys.readouterr().err and "WARNING" not in out.read_text()
+    assert main(["export", "--params", SHIPPED, "--format", "json"]) == 0
+    cap = capsys.readouterr()
+    assert json.loads(cap.out)["certified"] is True and "WARNING" not in cap.err + cap.out
+
+
+def test_the_certificate_verdicts_are_the_tuners():
+    from jaxforce.export import CERTIFICATE_VERDICTS
+
+    cert = pytest.importorskip("tuning.certify")
+    assert cert.CERTIFICATE_VERDICTS is CERTIFICATE_VERDICTS and "euler" not in CERTIFICATE_VERDICTS

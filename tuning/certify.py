@@ -22,14 +22,10 @@ import numpy as np
 import jaxforce
 
 from .objective import Objective, PerScenario, Scenarios, distinct_worlds
-from .reparam import leaf_paths, set_paths
 
 
-def exact(params: Any) -> Any:
-    """``params`` with the exact sign (boundary 0) where it has an SMC boundary layer."""
-    if "smc.boundary" in leaf_paths(params):
-        return set_paths(params, {"smc.boundary": 0.0})
-    return params
+exact = jaxforce.analysis.stability.exact_sign
+"""``params`` with the exact sign (boundary 0) where it has an SMC boundary layer."""
 
 
 def stability(ctrl, params: Any, world) -> dict:
@@ -37,10 +33,8 @@ def stability(ctrl, params: Any, world) -> dict:
     return jaxforce.stability_report(ctrl, params, world).as_dict()
 
 
-CERTIFICATE_VERDICTS = ("property1", "lyapunov", "sampled_loop", "theorem1")
-"""The stability report's verdicts the certificate needs (where they apply). Not ``euler``: the Euler
-discretisation of the continuous error model is an approximation of the loop whose exact discrete-time
-test, the sampled-loop radius of the loop as implemented, is in the certificate; it stays in the report."""
+CERTIFICATE_VERDICTS = jaxforce.analysis.stability.CERTIFICATE_VERDICTS
+"""The stability report's verdicts the certificate needs (defined once in :mod:`jaxforce.analysis.stability`)."""
 
 
 def certified(report: dict, radius_max: float = 1.0, scenario_radii: Iterable[dict] = ()) -> bool:
