@@ -64,7 +64,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--status", action="append", dest="status", default=None, metavar="KEY=VALUE",
                    help="status threshold (repeatable; a jaxforce.StatusThresholds field, e.g. cycle_band=0.05, "
                         "saturation_share=0.2; see docs/statuses.md); replaces that field of the config's [status]")
-    p.add_argument("--metric", default=None, help="pass criterion metric (default maxae)")
+    p.add_argument("--metric", default=None, help="pass criterion metric, passed when <= --threshold (default "
+                   "maxae; one where lower is better: rmse, mae, maxae, maxae_pct, effort_nn, effort_s, tv_u, max_F)")
     p.add_argument("--threshold", type=float, default=None, help="pass if metric <= threshold (default 0.02 N = 10 %% of 0.2 N)")
     p.add_argument("--cvar-alpha", type=float, default=None, help="CVaR level (default 0.9: mean of the worst 10 %%)")
     p.add_argument("--heatmap", default=None, metavar="X,Y", help="heatmap axes (default: the first two axes)")
@@ -111,11 +112,13 @@ def _start_jax(args: argparse.Namespace, dtype: str):
 
 
 def _controllers(args: argparse.Namespace) -> tuple[str, ...] | None:
-    names = [c.strip() for c in (args.controllers or "").split(",") if c.strip()] + list(args.controller or [])
-    if args.controllers is not None and not names:
-        from ..validation import ParameterError
+    from ..validation import ParameterError
 
-        raise ParameterError(f"--controllers = {args.controllers!r} names no controller; e.g. --controllers proposed,pid_dob")
+    items = [c.strip() for c in args.controllers.split(",")] if args.controllers is not None else []
+    if args.controllers is not None and "" in items:
+        raise ParameterError(f"--controllers = {args.controllers!r} has an empty name; allowed: comma-separated "
+                             "names, e.g. --controllers proposed,pid_dob")
+    names = items + list(args.controller or [])
     return tuple(dict.fromkeys(names)) or None
 
 
@@ -153,7 +156,8 @@ def check_flags(args: argparse.Namespace) -> None:
     dist = [f for f, v in (("--coordinator", args.coordinator), ("--num-processes", args.num_processes),
                            ("--process-id", args.process_id)) if v is not None]
     if dist and not args.distributed:
-        raise ParameterError(f"{', '.join(dist)} only apply with --distributed; add --distributed or drop them")
+        raise ParameterError(f"{', '.join(dist)} {'applies' if len(dist) == 1 else 'apply'} only with --distributed; "
+                             "add --distributed or drop them")
     if args.num_processes is not None and args.num_processes < 1:
         raise ParameterError(f"--num-processes = {args.num_processes} is outside the allowed range: an integer >= 1")
     if args.process_id is not None and not 0 <= args.process_id < (args.num_processes or 2**31):

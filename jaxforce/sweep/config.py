@@ -16,13 +16,17 @@ from typing import Any, Iterable
 from ..analysis.status import StatusThresholds, thresholds_from
 from ..plotting import check_dpi
 from ..validation import ParameterError, check_choice, check_int, check_list, check_range
-from .design import Axis, Range, count, number
+from .design import Axis, Range, check_user_linspace, count, number
 from .targets import canonical
 
 METRIC_FIELDS = (
     "rmse", "mae", "maxae", "maxae_pct", "effort_nn", "effort_s", "nn_share",
     "tv_u", "max_F", "thm1_fraction", "v_decrease_fraction", "e_trend",
 )
+PASS_METRICS = ("rmse", "mae", "maxae", "maxae_pct", "effort_nn", "effort_s", "tv_u", "max_F")
+"""Metrics a pass criterion ``metric <= threshold`` can use: those where lower is better (not the
+fractions ``thm1_fraction`` and ``v_decrease_fraction``, where higher is better, nor the shares and
+trends, which have no better side); every metric of :data:`METRIC_FIELDS` can be plotted."""
 PLOT_FORMATS = ("png", "pdf", "svg")
 
 # (field, lo, hi, lo_open) of the numeric fields; None: no check beyond "a finite number".
@@ -114,7 +118,7 @@ class SweepConfig:
         check_dpi(self.dpi, w)
         check_choice(w, "dtype", self.dtype, ("float32", "float64"))
         check_choice(w, "too_large", self.too_large, ("shrink", "refuse"))
-        check_choice(w, "metric", self.metric, METRIC_FIELDS)
+        check_choice(w, "metric", self.metric, PASS_METRICS)  # the pass test is metric <= threshold
         if self.heatmap_metric is not None:
             check_choice(w, "heatmap_metric", self.heatmap_metric, METRIC_FIELDS)
         for f in self.formats:
@@ -176,14 +180,17 @@ def load_config(path: str | os.PathLike, **overrides: Any) -> SweepConfig:
 def _axis(where: str, name: str, spec: Any) -> Axis:
     w = f"{where}: grid.{name}"
     if isinstance(spec, list) and len(spec) == 3:
-        return Axis.linspace(name, number(f"{w}[0]", spec[0]), number(f"{w}[1]", spec[1]), count(f"{w}[2]", spec[2]))
+        lo, hi, n = number(f"{w}[0]", spec[0]), number(f"{w}[1]", spec[1]), count(f"{w}[2]", spec[2])
+        check_user_linspace(w, lo, hi, n)
+        return Axis.linspace(name, lo, hi, n)
     if isinstance(spec, dict) and set(spec) <= {"values", "log"} and "values" in spec:
         if not isinstance(spec["values"], list):
             raise ParameterError(f"{w}.values = {spec['values']!r} must be a list of numbers")
-        return Axis(name, tuple(number(f"{w}.values", v) for v in spec["values"]), bool(spec.get("log", False)))
+        return Axis(name, tuple(number(f"{w}.values", v) for v in spec["values"]), _flag(f"{w}.log", spec.get("log", False)))
     if isinstance(spec, dict) and set(spec) <= {"lo", "hi", "n", "log"} and {"lo", "hi", "n"} <= set(spec):
-        return Axis.linspace(name, number(f"{w}.lo", spec["lo"]), number(f"{w}.hi", spec["hi"]), count(f"{w}.n", spec["n"]),
-                             bool(spec.get("log", False)))
+        lo, hi, n = number(f"{w}.lo", spec["lo"]), number(f"{w}.hi", spec["hi"]), count(f"{w}.n", spec["n"])
+        check_user_linspace(w, lo, hi, n)
+        return Axis.linspace(name, lo, hi, n, _flag(f"{w}.log", spec.get("log", False)))
     raise ParameterError(f"{w} = {spec!r} must be [lo, hi, n], {{lo, hi, n, log}} or {{values = [...]}}")
 
 
@@ -192,7 +199,7 @@ def _range(where: str, name: str, spec: Any) -> Range:
     if isinstance(spec, list) and len(spec) == 2:
         return Range(name, number(f"{w}[0]", spec[0]), number(f"{w}[1]", spec[1]))
     if isinstance(spec, dict) and set(spec) <= {"lo", "hi", "log"} and {"lo", "hi"} <= set(spec):
-        return Range(name, number(f"{w}.lo", spec["lo"]), number(f"{w}.hi", spec["hi"]), bool(spec.get("log", False)))
+        return Range(name, number(f"{w}.lo", spec["lo"]), number(f"{w}.hi", spec["hi"]), _flag(f"{w}.log", spec.get("log", False)))
     raise ParameterError(f"{where}: sample.ranges.{name} = {spec!r} must be [lo, hi] or {{lo, hi, log}}")
 
 
@@ -242,6 +249,13 @@ def config_from_dict(data: dict, where: str = "config", **overrides: Any) -> Swe
         kw[k] = tuple(v) if isinstance(v, list) else v
     kw.update({k: v for k, v in overrides.items() if v is not None})
     return SweepConfig(**kw)
+
+
+def _flag(field: str, value) -> bool:
+    """A TOML boolean (``true`` / ``false``); anything else (``"no"``, ``1``) is refused, not read as truthy."""
+    if not isinstance(value, bool):
+        raise ParameterError(f"{field} = {value!r}; allowed: true or false")
+    return value
 
 
 def params_files_from_paths(specs: Iterable[str | os.PathLike]) -> tuple[tuple[str, str], ...]:

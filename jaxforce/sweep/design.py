@@ -58,8 +58,17 @@ def _check_bounds(where: str, lo: float, hi: float, log: bool, n: int) -> None:
         raise ParameterError(f"{where}: inverted range {lo:g}:{hi:g} (low must not exceed high)")
     if n > 1 and lo == hi:
         raise ParameterError(f"{where}: empty range {lo:g}:{hi:g} with {n} points")
+
     if log and lo <= 0:
         raise ParameterError(f"{where}: a log axis needs positive bounds; got {lo:g}:{hi:g}")
+
+
+def check_user_linspace(where: str, lo: Any, hi: Any, n: Any) -> None:
+    """A user's ``LO:HI:N`` (CLI or TOML): one point between two different bounds would silently drop
+    ``HI``, so it is refused (an internal one-point axis, e.g. a map's 1 x N grid, takes ``LO``)."""
+    if n == 1 and lo != hi:
+        raise ParameterError(f"{where}: one point from {lo:g} to {hi:g} would drop {hi:g}; allowed: N >= 2, "
+                             f"or the single value ({lo:g} or {lo:g}:{lo:g}:1)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -140,7 +149,9 @@ def parse_axis(text: str) -> Axis:
         raise ParameterError(f"--grid {text!r}: expected {form}")
     where = f"--grid {name}"
     lo, hi = number(f"{where} LO", parts[0], True), number(f"{where} HI", parts[1], True)
-    return Axis.linspace(name, lo, hi, count(f"{where} N", parts[2]), log)
+    n = count(f"{where} N", parts[2])
+    check_user_linspace(f"grid axis {name!r}", lo, hi, n)
+    return Axis.linspace(name, lo, hi, n, log)
 
 
 def parse_range(text: str) -> Range:

@@ -98,6 +98,7 @@ def write_outputs_to(r, out: Path) -> list[Path]:
         n_points=p.design.n,
         axes=list(p.design.names),
         controllers={n: to_dict(prm) for n, _, prm in p.controllers},
+        world=to_dict(p.world),  # resolved: a --membrane file's values, not only its path
         chunk_size=p.chunk_size,
         n_devices=p.n_devices,
         process_count=jax.process_count(),

@@ -88,8 +88,9 @@ def fit_chunk(chunk: int, bpp: int, limit: float, n_devices: int, on_cpu: bool, 
     """Shrink ``chunk`` to fit ``limit`` bytes per device, or refuse.
 
     Host devices share one memory (the whole chunk counts); accelerators each
-    hold ``chunk / n_devices`` points. The returned chunk is not yet rounded
-    to a multiple of ``n_devices``.
+    hold ``chunk / n_devices`` points. ``chunk`` and the returned chunk are
+    multiples of ``n_devices`` (a chunk is split evenly over the devices), so
+    the chunk that runs is the one that was checked.
 
     Raises:
       ParameterError: not even one point fits (say what to change), or the
@@ -99,12 +100,14 @@ def fit_chunk(chunk: int, bpp: int, limit: float, n_devices: int, on_cpu: bool, 
     need = share(chunk) * bpp
     if need <= limit:
         return ChunkFit(chunk, None)
-    fit = int(limit // bpp) * (1 if on_cpu else n_devices)
+    fit = int(limit // bpp) // n_devices * n_devices if on_cpu else int(limit // bpp) * n_devices
     what = (f"a chunk of {chunk} points needs about {_mib(need)} ({bpp / 2**10:.0f} KiB per point for "
             f"{n_steps} steps) but the memory limit is {_mib(limit)}")
     if fit < 1:
-        raise ParameterError(f"sweep: {what}; one point alone does not fit: shorten --duration, "
-                             f"or raise --memory-limit to at least {bpp} bytes")
+        least = bpp * (n_devices if on_cpu else 1)
+        alone = "one point alone" if least == bpp else f"one point on each of the {n_devices} host devices"
+        raise ParameterError(f"sweep: {what}; {alone} does not fit: shorten --duration, or raise "
+                             f"--memory-limit to at least {least} bytes")
     if refuse:
         raise ParameterError(f"sweep: {what}; set --chunk-size to at most {fit}, or drop --refuse-large "
                              "to shrink the chunk automatically")

@@ -173,9 +173,10 @@ def plan(config: SweepConfig, *, n_devices: int | None = None) -> SweepPlan:
     bpp = memory.bytes_per_point(n_steps, 8 if cfg.dtype == "float64" else 4, any(t.tree == "reference" for t in targets))
     limit = memory.available_memory() if cfg.memory_limit is None else float(cfg.memory_limit)
     on_cpu = jax.local_devices()[0].platform == "cpu"
-    fit = memory.fit_chunk(min(cfg.chunk_size, design.n), bpp, limit, ndev, on_cpu, n_steps, cfg.too_large == "refuse")
+    asked = -(-min(cfg.chunk_size, design.n) // ndev) * ndev  # split evenly over the devices
+    fit = memory.fit_chunk(asked, bpp, limit, ndev, on_cpu, n_steps, cfg.too_large == "refuse")
     if fit.note:
         notes.append(fit.note)
         warnings.warn(fit.note, SweepWarning, stacklevel=2)
-    chunk = -(-fit.chunk // ndev) * ndev
+    chunk = fit.chunk
     return SweepPlan(cfg, design, targets, ctrls, world, reference, n_steps, options, chunk, ndev, bpp, tuple(notes))

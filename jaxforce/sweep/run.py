@@ -65,13 +65,14 @@ def run_record(p: SweepPlan) -> dict:
     """The config of a sweep's run folder (:func:`jaxforce.rundir.prepare`): what its chunks depend on.
 
     The sweep config less :data:`_NOT_RECORDED` (so a new threshold or plot format reuses the chunks),
-    each controller's parameter values (not the file they came from), and each controller's chunk
-    fingerprint (:func:`fingerprint`: the resolved world, reference, design values and seeds).
+    each controller's parameter values (not the file they came from), the resolved world (a
+    ``--membrane`` file's values, so that a refusal names the value that changed), and each controller's
+    chunk fingerprint (:func:`fingerprint`: the resolved world, reference, design values and seeds).
     """
     cfg = {k: v for k, v in p.config.as_dict().items() if k not in _NOT_RECORDED}
     if p.config.status == StatusThresholds():  # (the default: left out, so folders from before [status] resume;
         del cfg["status"]                       # the chunk fingerprints hold the thresholds either way)
-    return {"config": cfg, "params": {n: to_dict(prm) for n, _, prm in p.controllers},
+    return {"config": cfg, "params": {n: to_dict(prm) for n, _, prm in p.controllers}, "world": to_dict(p.world),
             "resolved_fingerprint": {n: fingerprint(p, n, prm) for n, _, prm in p.controllers}}
 
 
@@ -281,7 +282,8 @@ def run_sweep(config: SweepConfig | SweepPlan, out_dir: str | os.PathLike | RunD
         bar.close()
         results[name] = {k: np.concatenate([q[k] for q in parts]) for k in parts[0]}
     table = point_table(p, results)
-    summary = summarize(table, p.config.metric, p.config.threshold, p.config.cvar_alpha)
+    summary = summarize(table, p.config.metric, p.config.threshold, p.config.cvar_alpha,
+                        by=tuple(a.name for a in p.config.grid))
     r = SweepResult(table, summary, p, n_comp, n_reuse, compile_s, run_s, mem, out, n_sim)
     if out is not None and write_outputs and lead:
         r.files = write_outputs_to(r, out)

@@ -19,7 +19,8 @@ def point_table(p: SweepPlan, results: dict[str, dict[str, np.ndarray]]) -> dict
     Columns: ``controller``, ``point``, the design's parameter columns,
     ``seed``, the metrics (NaN where the run diverged: the simulator stopped
     counting, so partial sums would mislead; kept for diagnosed classes such
-    as a limit cycle, which ran to the end), ``hurwitz`` (Property 1 of the
+    as a limit cycle, which ran to the end; ``thm1_fraction`` NaN for a
+    controller without the adaptive SMC, where Theorem 1 does not apply), ``hurwitz`` (Property 1 of the
     feedback gains: 1/0, -1 where the controller has none), ``status``
     (``ok``, ``diverged`` or the diagnosed class, :mod:`jaxforce.sweep.status`),
     ``status_code``, ``status_step`` (the step where the status began, -1 if
@@ -28,8 +29,11 @@ def point_table(p: SweepPlan, results: dict[str, dict[str, np.ndarray]]) -> dict
     cols: dict[str, list] = {}
     n = p.design.n
     names = St.names()
-    for name, _, params in p.controllers:
+    from ..analysis.stability import theorem1_applies
+
+    for name, ctrl, params in p.controllers:
         res = results[name]
+        na = () if theorem1_applies(ctrl) else ("thm1_fraction",)
         code = np.asarray(res["status_code"]).astype(np.int64)
         stopped = St.is_diverged(code)
         add = lambda k, v: cols.setdefault(k, []).append(v)
@@ -39,7 +43,7 @@ def point_table(p: SweepPlan, results: dict[str, dict[str, np.ndarray]]) -> dict
             add(c, p.design.values[:, j])
         add("seed", p.design.seeds)
         for m in METRIC_FIELDS:
-            add(m, np.where(stopped, np.nan, np.asarray(res[m], dtype=float)))
+            add(m, np.where(stopped | (m in na), np.nan, np.asarray(res[m], dtype=float)))
         add("hurwitz", hurwitz_column(p.design, p.targets, params))
         add("status", np.array([St.label(c) for c in code], dtype=object).astype(str))
         add("status_code", code)

@@ -88,7 +88,9 @@ class Membrane:
     def __post_init__(self):
         check_range("Membrane", "lam", self.lam, 0.0, lo_open=True)
         check_range("Membrane", "gamma", self.gamma, 0.0)
-        check_range("Membrane", "nu", self.nu, 0.0, 5.0, lo_open=True)
+        # nu <= 1: an infinite (nu < 1) or abrupt contact stiffness nu lam x^(nu-1) at first touch; the
+        # sweeps' physical limit (sweep.targets.PHYSICAL_LIMITS), one range for every way a membrane is given
+        check_range("Membrane", "nu", self.nu, 1.0, 5.0, lo_open=True)
 
 
 MEMBRANES: dict[str, Membrane] = {

@@ -47,7 +47,10 @@ def files(tmp_path):
         (["--config", "{values_empty}"], "no values"),
         (["--config", "{ranges_empty}"], r"\[sample.ranges\] is empty"),
         (["--grid", "plant.m=,"], "empty grid axis"),
-        (["--controllers", ","], "names no controller"),
+        (["--controllers", ","], "has an empty name"),
+        (["--controllers", "proposed,,wo_smc"], "has an empty name"),
+        (["--grid", "membrane.nu=1.2:1.9:1"], "one point from 1.2 to 1.9 would drop 1.9"),
+        (["--metric", "thm1_fraction"], "metric = 'thm1_fraction' is not one of"),
         # out of range
         (["--threshold", "-1"], r"threshold = -1 is outside the allowed range \(0, inf\)"),
         (["--host-devices", "0"], r"--host-devices = 0 is outside the allowed range \[1, 4096\]"),

@@ -81,6 +81,27 @@ def test_unstable_point_flagged_and_excluded(table_whole):
     assert s["n_not_hurwitz"] == 4 and "fail Property 1" in S.format_summary({"proposed": s})
 
 
+def test_summary_gives_the_pass_rate_per_grid_value(table_whole):
+    # a grid crossed with other axes: each value's pass rate over the rows that take it (here the tiny
+    # mass diverges on every row it has, so plant.m = 1e-6 passes nothing)
+    t = table_whole
+    s = S.summarize(t, "maxae", 0.02, by=("plant.m", "membrane.nu", "not.a.column"))["proposed"]
+    rows = s["by_axis"]["plant.m"]
+    assert [q["value"] for q in rows] == [1e-6, 0.1] and [q["n_points"] for q in rows] == [4, 4]
+    assert rows[0]["n_pass"] == 0 and rows[0]["status"]["non-finite state"] == 4
+    from jaxforce.sweep.table import passed
+
+    ps = passed(t, "maxae", 0.02)
+    for q in rows + s["by_axis"]["membrane.nu"]:
+        axis = "plant.m" if q in rows else "membrane.nu"
+        sel = t[axis] == q["value"]
+        assert q["n_pass"] == int(ps[sel].sum()) and q["pass_rate"] == pytest.approx(ps[sel].mean())
+    assert sum(q["n_pass"] for q in rows) == s["n_pass"] and "not.a.column" not in s["by_axis"]
+    assert "pass rate by plant.m" in S.format_summary({"proposed": s})
+    # one axis alone (a value per point) is not broken down
+    assert "by_axis" not in S.summarize({k: v[:2] for k, v in t.items()}, by=("plant.m",))["proposed"]
+
+
 def test_hurwitz_column(table_whole):
     t = table_whole
     np.testing.assert_array_equal(t["hurwitz"], (t["params.gains.beta"] > 0).astype(int))
@@ -295,6 +316,16 @@ def test_chunk_shrinks_to_fit_memory():
         p = S.plan(cfg)
     assert p.chunk_size == 10
     assert any("shrunk to 10" in str(x.message) for x in w) and p.notes
+    # split over 3 host devices (one memory): the chunk that runs is a multiple of 3 and still fits
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        p3 = S.plan(cfg, n_devices=3)
+        assert p3.chunk_size == 9 and p3.chunk_size * bpp <= cfg.memory_limit
+        # an asked chunk that rounds up past the limit is shrunk (or refused), not run over it
+        small = S.SweepConfig(grid=cfg.grid, chunk_size=10, memory_limit=10.5 * bpp)
+        assert S.plan(small, n_devices=3).chunk_size == 9
+    with pytest.raises(jf.ParameterError, match="at most 9"):
+        S.plan(S.SweepConfig(grid=cfg.grid, chunk_size=10, memory_limit=10.5 * bpp, too_large="refuse"), n_devices=3)
 
 
 def test_cli_list_and_bad_input(capsys):
@@ -334,3 +365,20 @@ def test_sweep_bench_reports_the_median_run(tmp_path):
     assert all(t["n"] == 16 and t["n_diverged"] == 0 and t["n_runs"] == 1
                for t in rep["targets"])
     assert "median over 1 round(s)" in proc.stdout
+
+
+def test_toml_log_must_be_a_boolean_and_membrane_nu_above_one(tmp_path, capsys):
+    # `log = "no"` used to be read as truthy (a geometric axis); a membrane file with nu <= 1 used to run
+    for bad in ('"no"', "1"):
+        with pytest.raises(jf.ParameterError, match=r"log = .*allowed: true or false"):
+            S.config_from_dict({"sample": {"method": "lhs", "n": 4,
+                                           "ranges": {"membrane.lam": {"lo": 5e3, "hi": 1e5, "log": eval(bad)}}}})
+    with pytest.raises(jf.ParameterError, match=r"Membrane.nu = 0.9 is outside the allowed range \(1, 5\]"):
+        jf.Membrane(lam=1e4, gamma=1e2, nu=0.9)
+    from jaxforce.cli import main
+
+    (tmp_path / "m.json").write_text('{"lam": 1e4, "gamma": 100, "nu": 0.9}')
+    assert main(["sweep", "--grid", "membrane.lam=5e3,1e4", "--membrane", str(tmp_path / "m.json"),
+                 "--duration", "0.05", "--out", str(tmp_path / "never")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "nu" in err and "(1, 5]" in err and not (tmp_path / "never").exists()
