@@ -298,3 +298,60 @@ def test_box_cli_refuses_another_studys_summary_before_simulating(tmp_path, monk
     assert main(["box", "--n", "2", "--out", str(out)]) == 2 and "not a box summary" in capsys.readouterr().err
     with pytest.raises(AssertionError, match="simulated before"):  # --force goes on to simulate
         main(["box", "--n", "2", "--out", str(out), "--force"])
+
+
+def test_box_params_set_is_evaluated_alike_and_is_part_of_the_study(tmp_path, capsys):
+    """`jaxforce box --params FILE`: a user's set beside the shipped ones, the same sweep; the file is part
+    of the study (another file into the same --out is refused), and a file of a controller not evaluated
+    or two files of one controller are refused before anything is simulated."""
+    from jaxforce.cli import main
+    from tuning.tissue import summary
+
+    mine = "tuning/results/tissue_box/proposed/baseline_params.json"  # pycma's set: equal to `cmaes`
+    out = tmp_path / "box"
+    base = ["box", "--n", "3", "--duration", "0.05", "--freq", "0.5", "--controller", "proposed", "--quiet"]
+    assert main(base + ["--params", mine, "--out", str(out)]) == 0
+    doc = json.loads((out / "summary.json").read_text())
+    sets = doc["results"]["0.5Hz"]
+    assert sets["params"]["controllers"]["proposed"]["params"] == mine
+    same = ("pass_rate", "n_pass", "status", "maxae_mN_quantiles_of_ok")
+    assert {k: sets["params"]["controllers"]["proposed"][k] for k in same} == \
+        {k: sets["cmaes"]["controllers"]["proposed"][k] for k in same}
+    assert "| proposed | params |" in (out / "summary.md").read_text()
+    other = "tuning/results/tissue_box/proposed/best_params.json"
+    assert main(base + ["--params", other, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "another study" in err and "params.proposed" in err and "best_params" in err, err
+    assert main(base + ["--params", "tuning/results/tissue_box/pid_dob/best_params.json",
+                        "--out", str(tmp_path / "b")]) == 2
+    assert "controller 'pid_dob' is not evaluated" in capsys.readouterr().err
+    assert main(base + ["--params", mine, "--params", other, "--out", str(tmp_path / "c")]) == 2
+    assert "two files of one controller" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists() and not (tmp_path / "c").exists()
+    assert summary.identity(box.BoxSample(n=3), (0.5,), ("proposed",))["params"] == {}
+
+
+def test_stable_share_checks_every_set_before_computing_any(tmp_path, capsys, monkeypatch):
+    """A set whose file is of another controller is refused (exit 2, one line) before the sets before it
+    are computed."""
+    from tuning.tissue import stable_share
+
+    mine = tmp_path / "proposed.json"
+    jaxforce.save_params(mine, "proposed", jaxforce.controller("proposed").default_params())
+
+    def fail(*a, **k):
+        raise AssertionError("a set was computed before every set was checked")
+
+    monkeypatch.setattr(stable_share, "radii", fail)
+    assert stable_share.main(["--n", "2", f"proposed={mine}", f"pid_dob={mine}"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "proposed.json" in err and "'pid_dob'" in err, err
+
+
+def test_stable_share_help_gives_the_defaults(capsys):
+    from tuning.tissue import stable_share
+
+    with pytest.raises(SystemExit):
+        stable_share.main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default 1024)" in text and "(default 77)" in text

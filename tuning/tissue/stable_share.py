@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxforce.controllers import controller
+from jaxforce.io import read_params_file
 from jaxforce.validation import ParameterError
 
 FORCES = (0.02, 0.1, 0.2)
@@ -58,8 +59,8 @@ def _main(argv) -> int:
     from jaxforce.validation import Parser  # usage errors in one line, exit code 2
     ap = Parser(prog="python -m tuning.tissue.stable_share", description=__doc__.split("\n\n")[0])
     ap.add_argument("sets", nargs="+", help="controller=params.json (or controller=default)")
-    ap.add_argument("--n", type=int, default=1024, help="box membranes sampled (1..65536)")
-    ap.add_argument("--seed", type=int, default=77, help="sampler seed (>= 0)")
+    ap.add_argument("--n", type=int, default=1024, help="box membranes sampled, 1..65536 (default 1024)")
+    ap.add_argument("--seed", type=int, default=77, help="sampler seed, >= 0 (default 77)")
     ap.add_argument("--out", default=None, help="folder for stable_share.json (default: print only)")
     a = ap.parse_args(argv)
     if not 1 <= a.n <= 65536:
@@ -74,6 +75,8 @@ def _main(argv) -> int:
         if path != "default" and not Path(path).is_file():
             raise ParameterError(f"set {s!r}: params file {path!r} does not exist")
         controller(ctrl)  # an unknown name: the list of controllers, before anything compiles
+        if path != "default":
+            read_params_file(path, expect=ctrl)  # a file of another controller, or a bad one: before any set runs
         pairs.append((ctrl, path))
     import jax
 

@@ -70,13 +70,16 @@ def pass_rates(s: dict) -> dict[str, dict[str, float]]:
 
 
 def box_summary(sample: boxmod.BoxSample, freqs: Sequence[float] = (0.5, 1.0),
-                controllers: Sequence[str] = CONTROLLERS, progress: bool = False, sweeps_dir=None) -> dict:
+                controllers: Sequence[str] = CONTROLLERS, progress: bool = False, sweeps_dir=None,
+                params: dict[str, str] | None = None) -> dict:
     """Evaluate the defaults, the box configs' warm starts (where every controller has one), the robust
     sets (``best_params.json``: recommended, certified) and the CMA-ES baseline's sets of ``controllers``
     on ``sample`` at each of ``freqs``.
 
     ``sweeps_dir``: keep each sweep's chunks and tables in ``sweeps_dir/<freq>_<set>/`` (a rerun reuses
-    the chunks of every controller and set already computed)."""
+    the chunks of every controller and set already computed). ``params``: ``{controller: parameter file}``
+    of a set of the user's, evaluated alike as the set ``params`` (its controllers only)."""
+    check_study(sample, freqs, controllers, params)
     sets = {"default": {}, "start": start_files(controllers), "robust": robust_files(controllers),
             "cmaes": robust_files(controllers, "cmaes")}
     if len(sets["start"]) < len(controllers):
@@ -84,7 +87,8 @@ def box_summary(sample: boxmod.BoxSample, freqs: Sequence[float] = (0.5, 1.0),
     nominal = nominal_files(controllers)
     if nominal:
         sets["nominal"] = nominal
-    check_study(sample, freqs, controllers)
+    if params:
+        sets["params"] = dict(params)
     out = {"criterion": f"status ok, gains not failing Property 1, and MaxAE <= {boxmod.PASS_THRESHOLD * 1e3:g} mN",
            "sample": dataclasses.asdict(sample), "box": boxmod.tissue_box(), "results": {}}
     for f in freqs:
@@ -93,7 +97,8 @@ def box_summary(sample: boxmod.BoxSample, freqs: Sequence[float] = (0.5, 1.0),
         out["results"][key] = {}
         for set_name, files in sets.items():
             sub = None if sweeps_dir is None else Path(sweeps_dir) / f"{key}_{set_name}"
-            ev = boxmod.evaluate(s, files, controllers, out_dir=sub, progress=progress)
+            ev = boxmod.evaluate(s, files, list(files) if set_name == "params" else controllers, out_dir=sub,
+                                 progress=progress)
             ev.pop("table")
             out["results"][key][set_name] = ev
     return out
@@ -125,7 +130,8 @@ def to_markdown(s: dict, argv: Sequence[str] = (), oracle: dict | None = None) -
              "Sets: `default` the shipped defaults; `start` the box config's warm start (`start_params`); "
              "`robust` its run's `best_params.json` (the certified recommendation); `cmaes` its "
              "`baseline_params.json` (pycma); `nominal` the nominal-world tuned sets "
-             f"(`{NOMINAL}/<controller>/best_params.json`), where they exist.", ""]
+             f"(`{NOMINAL}/<controller>/best_params.json`), where they exist; `params` the files given "
+             "with `--params`.", ""]
     if argv:
         lines += [f"Produced by: `{' '.join(argv)}`", ""]
     names = list(STATUS_NAMES.values())
@@ -134,6 +140,8 @@ def to_markdown(s: dict, argv: Sequence[str] = (), oracle: dict | None = None) -
                   + " | ".join(names) + " |", "|---|---|---|---|" + "---|" * len(names)]
         for c in sets["robust"]["controllers"]:
             for set_name in sets:
+                if c not in sets[set_name]["controllers"]:  # a --params set covers its own controllers only
+                    continue
                 r = sets[set_name]["controllers"][c]
                 q = r["maxae_mN_quantiles_of_ok"]
                 lines.append(f"| {c} | {set_name} | {100 * r['pass_rate']:.1f} % | {q['p50']:.1f} / {q['p90']:.1f} | "
@@ -164,34 +172,46 @@ def to_markdown(s: dict, argv: Sequence[str] = (), oracle: dict | None = None) -
     return "\n".join(lines) + "\n"
 
 
-def check_study(sample: boxmod.BoxSample, freqs: Sequence[float], controllers: Sequence[str]) -> None:
-    """The sample at every frequency and the controller names, before anything is simulated or written.
+def check_study(sample: boxmod.BoxSample, freqs: Sequence[float], controllers: Sequence[str],
+                params: dict[str, str] | None = None) -> None:
+    """The sample at every frequency, the controller names and the ``--params`` files, before anything is
+    simulated or written.
 
     Raises:
-      ParameterError: a field out of range (naming it, the value and the range), or an unknown controller.
+      ParameterError: a field out of range (naming it, the value and the range), an unknown controller, a
+        ``--params`` file of a controller not evaluated, or a file that does not load.
     """
     import jaxforce
+    from jaxforce.io import load_params
 
     for f in freqs:
         dataclasses.replace(sample, freq=float(f)).check()
     for c in controllers:
         jaxforce.controller(c)
+    for c, path in (params or {}).items():
+        if c not in controllers:
+            raise ParameterError(f"--params {path}: its controller {c!r} is not evaluated; allowed: a file of "
+                                 f"one of {list(controllers)} (add --controller {c})")
+        load_params(path)
 
 
-def identity(sample: boxmod.BoxSample, freqs: Sequence[float], controllers: Sequence[str]) -> dict:
-    """What makes two box summaries the same study: the sample (less its frequency), the frequencies and the
-    controllers; compared by :func:`check_out` against the summary already in a folder."""
+def identity(sample: boxmod.BoxSample, freqs: Sequence[float], controllers: Sequence[str],
+             params: dict[str, str] | None = None) -> dict:
+    """What makes two box summaries the same study: the sample (less its frequency), the frequencies, the
+    controllers and the ``--params`` files; compared by :func:`check_out` against the summary already in a
+    folder."""
     smp = {k: v for k, v in dataclasses.asdict(sample).items() if k != "freq"}
     return {"sample": json.loads(json.dumps(smp)), "freqs": [f"{float(f):g}Hz" for f in freqs],
-            "controllers": list(controllers)}
+            "controllers": list(controllers), "params": {c: str(p) for c, p in (params or {}).items()}}
 
 
 def _identity_of(doc: dict) -> dict:
     """:func:`identity` of a written summary (a field it predates takes the sample's default)."""
     sets = next(iter(doc["results"].values()))
     sample = boxmod.BoxSample(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in doc["sample"].items()})
+    given = {c: r["params"] for c, r in sets.get("params", {}).get("controllers", {}).items()}
     return identity(sample, [float(k.removesuffix("Hz")) for k in doc["results"]],
-                    list(next(iter(sets.values()))["controllers"]))
+                    list(next(iter(sets.values()))["controllers"]), given)
 
 
 def check_out(out_dir: str | Path, ident: dict, force: bool = False) -> Path:
