@@ -10,13 +10,14 @@ training set, fixed noise seeds) at the start point ``z0`` and at
 positive gains), and flags the start as a *local maximum* along a coordinate
 when both neighbours are lower: there the pathwise gradient describes
 wiggles, not the trend (docs/tuning.md, "Why smoothing is needed").
-Writes ``probe.json`` into ``--out`` (if given) with the config, the seed and
-every value.
+Writes ``probe.json`` into ``--out`` (if given) with the config, the seed,
+every value and the run's manifest.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -69,15 +70,18 @@ def main(argv=None) -> int:
 
 
 def _main(argv) -> int:
-    from jaxforce.validation import Parser  # usage errors in one line, exit code 2
+    from jaxforce.validation import ParameterError, Parser  # usage errors in one line, exit code 2
     ap = Parser(prog="python -m tuning.probe", description=__doc__.splitlines()[0])
-    ap.add_argument("--config", required=True)
-    ap.add_argument("--steps", type=float, nargs="+", default=[0.25, 0.5], help="z-steps (> 0)")
-    ap.add_argument("--out", default=None, help="folder for probe.json / probe.md")
-    ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--config", required=True, help="tuning config (TOML), e.g. tuning/configs/robust_membranes.toml")
+    ap.add_argument("--steps", type=float, nargs="+", default=[0.25, 0.5],
+                    help="steps along each coordinate of z, in log-gain units (z = log of the gain for positive "
+                         "gains); finite and > 0 (default 0.25 0.5)")
+    ap.add_argument("--out", default=None, help="folder for probe.json / probe.md (default: print only)")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
     a = ap.parse_args(argv)
-    if any(s <= 0 for s in a.steps):
-        ap.error(f"--steps must be > 0; got {a.steps}")
+    bad = [s for s in a.steps if not (math.isfinite(s) and s > 0)]
+    if bad:
+        raise ParameterError(f"--steps = {bad[0]:g} is outside the allowed range: finite z-steps > 0 (log-gain units)")
     from jaxforce._xla.flags import apply
 
     apply()
@@ -91,11 +95,13 @@ def _main(argv) -> int:
     md = table(res)
     print(md)
     if a.out:
-        from jaxforce.io import atomic_write_text
+        from jaxforce.io import atomic_write_text, manifest
 
         out = Path(a.out)
         out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(out / "probe.json", json.dumps(res, indent=2))
+        config = {"config": a.config, "name": cfg.name, "steps": list(a.steps)}
+        doc = {**res, "manifest": manifest(config, seed=cfg.seed)}
+        atomic_write_text(out / "probe.json", json.dumps(doc, indent=2))
         atomic_write_text(out / "probe.md", f"# Landscape probe: {cfg.name}\n\n`python -m tuning.probe --config "
                                             f"{a.config} --steps {' '.join(f'{s:g}' for s in a.steps)}`\n\n{md}\n")
         print(f"wrote {out / 'probe.json'} and probe.md")

@@ -11,7 +11,9 @@ load from other processes on the machine affects both alike.
 Groups:
 
 * ``check``: jaxforce vs the reference on the force trajectory (noise off and
-  with identical noise samples); the speed numbers are refused if they differ.
+  with identical noise samples), over at least ``CHECK_MIN_DURATION`` s so that
+  the needle is in contact; the speed numbers are refused if they differ or if
+  the compared force is identically zero (nothing would have been compared).
 * ``single``: one 5 s simulation, jaxforce vs the reference; with the default
   XLA flags as well (``single_default``) and ablations of the optimisations.
 * ``batch``: throughput for several N (vmap and chunked ``lax.map``, on one
@@ -37,6 +39,7 @@ from typing import Any, Callable
 
 GAIN_NAMES = ("mu", "alpha", "beta", "kappa", "rho")
 AGREE_RTOL = 1e-9
+CHECK_MIN_DURATION = 0.2  # s: the default world's needle touches the membrane after ~0.06 s
 
 
 # ---------------------------------------------------------------------------
@@ -113,23 +116,39 @@ def _noise(jax, n_runs: int | None, n_steps: int, seed: int = 1):
     return jax.random.normal(jax.random.PRNGKey(seed), shape)
 
 
+def agreement(F_j, F_r) -> dict:
+    """Max relative difference of two force trajectories (N) and whether they agree to ``AGREE_RTOL``.
+
+    Two trajectories that are identically zero (no contact) do not count as agreeing: ``ok`` is
+    False with a ``refused`` reason, since nothing was compared.
+    """
+    import numpy as np
+
+    peak = float(np.max(np.abs(F_r)))
+    rel = float(np.max(np.abs(F_j - F_r)) / max(peak, 1e-300))
+    out = {"max_rel_diff": rel, "max_abs_F": peak, "ok": bool(rel <= AGREE_RTOL and np.all(np.isfinite(F_j)))}
+    if not peak > 0.0:
+        out["ok"] = False
+        out["refused"] = "the reference force is identically zero (no contact): nothing was compared"
+    return out
+
+
 def group_check(cfg: dict) -> dict:
-    """Force trajectories of jaxforce and the reference, noise off and with identical noise."""
+    """Force trajectories of jaxforce and the reference, noise off and with identical noise, over
+    ``max(cfg["duration"], CHECK_MIN_DURATION)`` s."""
     import numpy as np
 
     from . import reference as R
 
     jax, jf, ctrl, params, world, ref = _setup(cfg)
-    n = int(round(cfg["duration"] / world.Ts))
+    n = int(round(max(cfg["duration"], CHECK_MIN_DURATION) / world.Ts))
     out = {}
     for case, noise in (("noise_off", np.zeros(n)), ("same_noise", np.asarray(_noise(jax, None, n)))):
         res = jf.simulate(ctrl, params, world, ref, noise=jax.numpy.asarray(noise), n_steps=n)
-        F_j = np.asarray(res.traj.F)
-        F_r = R.simulate_force(params, world, ref, noise)
-        rel = float(np.max(np.abs(F_j - F_r)) / max(np.max(np.abs(F_r)), 1e-300))
-        out[case] = {"max_rel_diff": rel, "ok": bool(rel <= AGREE_RTOL and np.all(np.isfinite(F_j)))}
+        out[case] = agreement(np.asarray(res.traj.F), R.simulate_force(params, world, ref, noise))
     out["ok"] = all(v["ok"] for v in out.values())
     out["rtol"] = AGREE_RTOL
+    out["n_steps"] = n
     return out
 
 

@@ -78,3 +78,23 @@ def test_micro_benchmark_runs_and_its_yardstick_exp_is_exact():
     assert {r["function"] for r in res["rows"]} == set(micro.functions())
     assert all(r["ns_per_element"] > 0 for r in res["rows"])
     assert res["poly_exp_max_rel_err"] < 1e-15
+
+
+def test_quick_check_compares_a_horizon_with_contact():
+    """The agreement check of `bench --quick` (0.05 s single runs) compares forces of a run in contact:
+    over the quick horizon itself the force is exactly 0, so the check runs at least 0.2 s."""
+    from experiments.bench import measure
+
+    res = measure.group_check({"duration": 0.05})
+    assert res["n_steps"] >= round(measure.CHECK_MIN_DURATION / 1e-3)
+    for case in ("noise_off", "same_noise"):
+        assert res[case]["max_abs_F"] > 0.01 and res[case]["ok"], res[case]
+    assert res["ok"]
+
+
+def test_agreement_of_identically_zero_forces_is_refused():
+    from experiments.bench import measure
+
+    same = measure.agreement(np.zeros(50), np.zeros(50))
+    assert same["ok"] is False and "identically zero" in same["refused"]
+    assert measure.agreement(np.array([0.0, 0.1]), np.array([0.0, 0.1]))["ok"] is True

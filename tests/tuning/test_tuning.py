@@ -249,8 +249,28 @@ def test_probe_tiny(tmp_path):
         assert set(r["values"]) == {"-0.5", "+0.5"} and all(math.isfinite(v) for v in r["values"].values())
         lo, hi = r["values"]["-0.5"], r["values"]["+0.5"]
         assert r["local_max_at_steps"] == ([0.5] if (lo < res["start"] and hi < res["start"]) else [])
+    assert res["manifest"]["seed"] == 0 and res["manifest"]["config"]["steps"] == [0.5]
+
+
+@pytest.mark.parametrize("step", ["0", "-0.5", "nan", "inf"])
+def test_probe_refuses_non_positive_or_non_finite_steps(tmp_path, capsys, step):
+    from tuning import probe
+
+    out = tmp_path / "probe"
+    assert probe.main(["--config", TINY, "--steps", "0.25", step, "--quiet", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "--steps" in err and "> 0" in err, err
+    assert not out.exists()
+
+
+def test_probe_help_gives_units_and_defaults(capsys):
+    from tuning import probe
+
     with pytest.raises(SystemExit):
-        probe.main(["--config", TINY, "--steps", "0"])
+        probe.main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "log-gain units" in text and "(default 0.25 0.5)" in text
+    assert "tuning config (TOML)" in text and "no progress bar" in text
 
 
 @pytest.mark.slow
