@@ -3,6 +3,7 @@
     jaxforce tune --config tuning/configs/robust_membranes.toml [--out DIR] [--resume]
     jaxforce tune --config tuning/configs/tiny.toml --check-grad
     jaxforce tune --config ... --iterations 20 --lr 0.05 --dtype float32 --no-baseline
+    jaxforce tune --config tuning/configs/tissue_box_proposed.toml --certify my_gains.json   # certify only
 
 The CLI parses arguments and calls :mod:`tuning.pipeline`; it holds no logic.
 """
@@ -42,6 +43,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--per-scenario", default=None, metavar="AXIS", choices=("membrane",),
                    help="tune one gain set per training membrane, all at once (vmapped); writes "
                         "per_scenario.json/.md and params_<i>.json")
+    p.add_argument("--certify", action="append", default=None, metavar="FILE",
+                   help="tune nothing: certify this parameter file (repeatable) on the config's training and "
+                        "held-out worlds, as a tuning run certifies its points; writes certify.json/.md to --out "
+                        "(default runs/certify)")
     p.add_argument("--no-baseline", action="store_true", help="skip the derivative-free baseline")
     p.add_argument("--no-grad-check", action="store_true",
                    help="skip the report's autodiff-vs-finite-difference check (it compiles the objective again)")
@@ -84,10 +89,17 @@ def check_flags(args) -> None:
         raise ParameterError(f"--grad-cost-ratio = {r:g} is outside the allowed range (0, inf)")
     if args.check_grad:
         extra = [f for f, on in (("--resume", args.resume), ("--force", args.force), ("--per-scenario", args.per_scenario),
-                                 ("--stop-after", args.stop_after is not None)) if on]
+                                 ("--stop-after", args.stop_after is not None),
+                                 ("--certify", getattr(args, "certify", None))) if on]
         if extra:
             raise ParameterError(f"--check-grad only compares autodiff with finite differences and writes no run; "
                                  f"drop {', '.join(extra)}")
+    if getattr(args, "certify", None):
+        extra = [f for f, on in (("--resume", args.resume), ("--per-scenario", args.per_scenario),
+                                 ("--stop-after", args.stop_after is not None)) if on]
+        if extra:
+            raise ParameterError(f"--certify only certifies the files it is given and tunes nothing; drop "
+                                 f"{', '.join(extra)}")
 
 
 def run(args) -> int:
@@ -95,11 +107,24 @@ def run(args) -> int:
 
     check_flags(args)
     # every check, before any compile; --per-scenario and --check-grad run no baseline, so its budget is not checked
-    cfg = config.load(args.config, _overrides(args), baseline=not (args.per_scenario or args.check_grad))
+    certify = getattr(args, "certify", None)
+    cfg = config.load(args.config, _overrides(args), baseline=not (args.per_scenario or args.check_grad or certify))
+    if certify:
+        from . import certify_files as cf
+
+        cf.load_files(cfg, certify)  # every file read and checked before anything compiles
     import jax
 
     jax.config.update("jax_enable_x64", cfg.dtype == "float64")
     from . import gradcheck, pipeline, report
+
+    if certify:
+        res = cf.certify_files(cfg, certify, args.out or "runs/certify", force=args.force)
+        for line in cf.lines(res):
+            print(line)
+        print(json.dumps({"out": str(args.out or "runs/certify"),
+                          "certified": {f: r["certified"] for f, r in res["files"].items()}}))
+        return 0
 
     if args.check_grad:
         if cfg.dtype != "float64":

@@ -256,11 +256,14 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
     # reported, never used to choose).
     recommended, usable = recommend(certification)
     chosen = {"start": p_start, "tuned": p_tuned, "baseline": base_params}[recommended]
+    # every file says whether it is certified on the run's worlds (export refuses one that is not)
+    worst = lambda w: {n: v["radius"]["max"] for n, v in certification[w]["sets"].items()}  # noqa: E731
     save_params(out / "gradient_params.json", s.ctrl.name, p_tuned, Ts=s.train_obj.world.Ts, tuned_by="jaxforce tune (gradient, Adam)",
-                config=cfg.name, picked=pick)
+                config=cfg.name, picked=pick, certified=certification["tuned"]["certified"], worst_radius=worst("tuned"))
     if base_params is not None:
         save_params(out / "baseline_params.json", s.ctrl.name, base_params, Ts=s.train_obj.world.Ts,
-                    tuned_by=f"jaxforce tune (derivative-free baseline, {cfg.baseline.method})", config=cfg.name)
+                    tuned_by=f"jaxforce tune (derivative-free baseline, {cfg.baseline.method})", config=cfg.name,
+                    certified=certification["baseline"]["certified"], worst_radius=worst("baseline"))
     rec_cert = certification[recommended]
     save_params(out / "best_params.json", s.ctrl.name, chosen, Ts=s.train_obj.world.Ts, tuned_by=f"jaxforce tune (recommended: {recommended})",
                 config=cfg.name, certified=rec_cert["certified"],
@@ -455,7 +458,7 @@ def run_per_scenario(cfg: TuneConfig, out_dir: str | Path | None = None, *, by: 
                                                  [cert.scenario_radii(ho_obj, r["params"], ho)]), "sims": r["sims"],
                      "skipped": r["skipped"]})
         save_params(out / f"params_{i}.json", ctrl.name, r["params"], Ts=world.Ts, tuned_by="jaxforce tune --per-scenario membrane",
-                    config=cfg.name, membrane=name)
+                    config=cfg.name, membrane=name, certified=rows[-1]["certified"])
     rep = {"name": cfg.name, "by": by, "rows": rows, "timing_s": time.perf_counter() - t0,
            "manifest": manifest(cfg.as_dict(), cfg.seed, fingerprint=fingerprint(cfg.as_dict()))}
     from jaxforce.io import atomic_write_text, write_json
