@@ -116,6 +116,15 @@ class RunDir:
         atomic_write_text(self.path / RUN_FILE, json.dumps(record, indent=2))
         return new
 
+    def drop_stale(self, name: str, files: Iterable[str | Path]) -> None:
+        """Delete the files that an earlier record of part ``name`` named and ``files`` does not: outputs
+        derived from the same results (a figure of another metric or format), which would otherwise sit
+        beside the new ones. Only for parts whose files are all rewritten from results kept elsewhere."""
+        keep = {self._relative(f) for f in files}
+        for f in (self.parts.get(name) or {}).get("files", []):
+            if f not in keep:
+                (self.path / f).unlink(missing_ok=True)
+
     def _relative(self, f: str | Path) -> str:
         """``f`` relative to :attr:`path`: a name in the folder stays; a path (absolute, or relative to the
         working directory, such as ``runs/simulate/metrics.json``) inside the folder is made relative.

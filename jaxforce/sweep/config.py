@@ -131,6 +131,9 @@ class SweepConfig:
             if len(self.heatmap) != 2:
                 raise ParameterError(f"{w}.heatmap = {list(self.heatmap)}: give two axes X,Y")
             object.__setattr__(self, "heatmap", tuple(canonical(h) for h in self.heatmap))
+            if self.heatmap[0] == self.heatmap[1]:
+                raise ParameterError(f"{w}.heatmap = {list(self.heatmap)}: the same axis twice; allowed: two "
+                                     "different axes X,Y")
         for name in ("grid", "ranges", "controllers", "params_files", "formats"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         given: dict[str, str] = {}

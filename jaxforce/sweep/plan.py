@@ -158,6 +158,9 @@ def plan(config: SweepConfig, *, n_devices: int | None = None) -> SweepPlan:
     names = [t.name for t in targets]
     if cfg.heatmap is not None:
         for h in cfg.heatmap:
+            if h == "seed":
+                raise ParameterError(f"sweep: heatmap axis 'seed': the noise seed is not a heatmap axis; allowed: "
+                                     f"a parameter axis, {names}")
             if h not in names:
                 raise ParameterError(f"sweep: heatmap axis {h!r} is not an axis of this sweep; axes: {names}")
 

@@ -287,6 +287,7 @@ def run_sweep(config: SweepConfig | SweepPlan, out_dir: str | os.PathLike | RunD
     r = SweepResult(table, summary, p, n_comp, n_reuse, compile_s, run_s, mem, out, n_sim)
     if out is not None and write_outputs and lead:
         r.files = write_outputs_to(r, out)
-        if rd is not None:
+        if rd is not None:  # the tables and figures derive from the chunks: an earlier metric's plot goes
+            rd.drop_stale("outputs", r.files)
             rd.mark_part("outputs", config_fingerprint({"run": rd.fingerprint, **p.config.as_dict()}), r.files)
     return r

@@ -382,3 +382,20 @@ def test_toml_log_must_be_a_boolean_and_membrane_nu_above_one(tmp_path, capsys):
                  "--duration", "0.05", "--out", str(tmp_path / "never")]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "nu" in err and "(1, 5]" in err and not (tmp_path / "never").exists()
+
+
+def test_a_rerun_with_another_metric_drops_the_old_figures(tmp_path):
+    # the figures derive from the chunks: a rerun with another pass metric reuses every chunk and must not
+    # leave the old metric's heatmap (with the old criterion's contour) beside the new one
+    from jaxforce.cli import main
+
+    argv = ["sweep", "--grid", "membrane.nu=1.3:1.7:2", "--grid", "membrane.lam=1e4,2e4", "--duration", "0.05",
+            "--out", str(tmp_path)]
+    assert main(argv) == 0
+    old = sorted(p.name for p in tmp_path.glob("heatmap_*"))
+    assert old and all("maxae_pct" not in n for n in old)
+    assert main(argv + ["--metric", "maxae_pct", "--threshold", "10"]) == 0
+    new = sorted(p.name for p in tmp_path.glob("heatmap_*"))
+    assert new and all("maxae_pct" in n for n in new), new
+    with pytest.raises(jf.ParameterError, match="the same axis twice"):
+        S.SweepConfig(grid=_config(3).grid, heatmap=("membrane.nu", "membrane.nu")).check()
