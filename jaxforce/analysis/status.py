@@ -120,7 +120,9 @@ class StatusThresholds:
         w = "StatusThresholds"
         check_range(w, "cycle_window", self.cycle_window, 0.0, 1e5, lo_open=True)
         check_range(w, "large_error", self.large_error, 0.0, 1e6, lo_open=True)
-        check_range(w, "cycle_band", self.cycle_band, 0.0, 1e6, lo_open=True)
+        if not self.cycle_band > 0:  # (NaN too) the band is bounded by large_error below, so say so here
+            raise ParameterError(f"{w}.cycle_band = {self.cycle_band!r} is outside the allowed range "
+                                 f"(0, large_error = {self.large_error!r}]")
         if self.cycle_band > self.large_error:  # swapped: an oscillation band wider than "no tracking at all"
             raise ParameterError(f"{w}.cycle_band = {self.cycle_band!r} is above {w}.large_error = {self.large_error!r} "
                                  f"(swapped?); allowed range (0, large_error = {self.large_error!r}]")
