@@ -44,10 +44,12 @@ def test_help_marks_baseline_required_and_gives_defaults(capsys):
     assert "(default 3)" in text and "default experiments/bench/results/ab.json" in text
 
 
-def test_shipped_ab_json_of_another_baseline_is_refused(no_measuring, capsys):
-    shipped = ROOT / ab.DEFAULT_OUT
+def test_shipped_ab_json_of_another_baseline_is_refused(no_measuring, tmp_path, capsys):
+    # a copy of the shipped table (baseline 107462d), so that a regression cannot touch the tracked file
+    shipped = tmp_path / "ab.json"
+    shipped.write_text((ROOT / ab.DEFAULT_OUT).read_text())
     before = shipped.read_text()
-    assert ab.main(["--baseline", "HEAD"]) == 2  # the shipped table is of baseline 107462d
+    assert ab.main(["--baseline", "HEAD", "--out", str(shipped)]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "another study" in err and "baseline" in err and "--force" in err, err
     assert shipped.read_text() == before

@@ -71,7 +71,9 @@ def test_quick_writes_a_scratch_folder_and_explicit_flags_are_kept(calls, tmp_pa
 def test_result_of_another_configuration_is_not_replaced_without_force(calls, tmp_path, capsys):
     from jaxforce.cli import main
 
-    shipped = ROOT / "experiments" / "bench" / "results"
+    shipped = tmp_path / "shipped"  # a copy of the shipped full run, so that a regression cannot touch it
+    shipped.mkdir()
+    (shipped / "bench.json").write_text((ROOT / "experiments" / "bench" / "results" / "bench.json").read_text())
     before = (shipped / "bench.json").read_text()
     assert main(["bench", "--quick", "--out", str(shipped)]) == 2
     err = capsys.readouterr().err.strip()
