@@ -235,7 +235,10 @@ def config_from_dict(data: dict, where: str = "config", **overrides: Any) -> Swe
         raise ParameterError(f"{where}: [status] = {table!r} must be a table of status thresholds, "
                              "e.g. cycle_band = 0.1 (docs/statuses.md)")
     if table is not None or flags:
-        kw["status"] = thresholds_from({**(table or {}), **(flags or {})}, f"{where}: [status]")
+        # name where the values came from: the flags, the config's table, or both
+        src = {(False, True): "--status", (True, False): f"{where}: [status]"}.get(
+            (bool(table), bool(flags)), f"{where}: [status] with --status")
+        kw["status"] = thresholds_from({**(table or {}), **(flags or {})}, src)
     params = data.pop("params", None)
     if params is not None and not isinstance(params, dict):
         raise ParameterError(f"{where}: [params] = {params!r} must be a table of controller = \"parameter file\"")

@@ -236,7 +236,7 @@ def build_design(config: Any) -> Design:
         j = names.index("seed")
         seeds = values[:, j]
         if np.any(seeds != np.round(seeds)) or np.any(seeds < 0) or np.any(seeds >= 2**31):
-            raise ParameterError(f"sweep: seed values must be integers in [0, 2^31); got {sorted(set(seeds))[:5]}")
+            raise ParameterError(f"sweep: seed values must be integers in [0, 2^31); got {[float(v) for v in sorted(set(seeds))[:5]]}")
         seeds = seeds.astype(np.int64)
         values = np.delete(values, j, axis=1)
         names.pop(j)

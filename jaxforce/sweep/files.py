@@ -60,8 +60,19 @@ def save_npz(path: str | os.PathLike, table: dict[str, np.ndarray]) -> None:
 
 
 def load_table(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """Read ``points.npz`` or ``points.csv``."""
+    """Read ``points.npz`` or ``points.csv``, or a sweep's output folder (its ``points.npz``).
+
+    Raises:
+      ParameterError: no such file, or a folder without ``points.npz``.
+    """
+    from ..validation import ParameterError
+
     p = Path(path)
+    if p.is_dir():
+        p = p / "points.npz"
+    if not p.is_file():
+        raise ParameterError(f"sweep table {str(path)!r}: no such file; allowed: a points.npz or points.csv, or "
+                             "the output folder of a sweep")
     if p.suffix == ".npz":
         with np.load(p, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}

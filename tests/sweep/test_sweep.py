@@ -399,3 +399,17 @@ def test_a_rerun_with_another_metric_drops_the_old_figures(tmp_path):
     assert new and all("maxae_pct" in n for n in new), new
     with pytest.raises(jf.ParameterError, match="the same axis twice"):
         S.SweepConfig(grid=_config(3).grid, heatmap=("membrane.nu", "membrane.nu")).check()
+
+
+def test_small_messages_name_their_source(tmp_path):
+    # a --status value is named as a flag, not as the config's [status]; a folder without points.npz is one
+    # ParameterError; seed values print as numbers (sweep audit)
+    with pytest.raises(jf.ParameterError, match=r"^--status.cycle_band = nan must be a finite number"):
+        S.config_from_dict({"grid": {"membrane.nu": [1.2, 1.9, 2]}}, status={"cycle_band": float("nan")})
+    with pytest.raises(jf.ParameterError, match=r"config: \[status\] with --status"):
+        S.config_from_dict({"grid": {"membrane.nu": [1.2, 1.9, 2]}, "status": {"cycle_rate": 1.0}},
+                           status={"cycle_band": float("nan")})
+    with pytest.raises(jf.ParameterError, match="no such file"):
+        S.load_table(tmp_path)
+    with pytest.raises(jf.ParameterError, match=r"got \[0.0, 1.5, 3.0\]"):
+        S.build_design(S.SweepConfig(grid=(S.parse_axis("seed=0:3:3"),)))
