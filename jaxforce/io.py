@@ -206,6 +206,12 @@ def params_to_json(name: str, params: Any, Ts: float | None = None, **extra: Any
     from ._version import __version__
     from .world.presets import World
 
+    import dataclasses
+
+    if not dataclasses.is_dataclass(params):  # a dict tree: to_dict and the loader walk dataclass fields
+        raise ParameterError(f"params_to_json: params are a {type(params).__name__}; allowed: the controller's "
+                             "parameter dataclass (a frozen dataclass registered as a pytree, as default_params() "
+                             "returns): parameter files, sweeps and export read fields by name")
     if set(extra) - set(METADATA_KEYS):  # a file jaxforce could not read back
         raise ParameterError(f"params_to_json: key(s) {sorted(set(extra) - set(METADATA_KEYS))} are not "
                              f"parameter-file metadata; allowed: {list(METADATA_KEYS)}")

@@ -129,3 +129,11 @@ def test_readme_composition_still_works():
     np.testing.assert_allclose(g, fd, rtol=1e-3)
     np.testing.assert_allclose(jax.jit(rmse)(10.0, 2e4), rmse(10.0, 2e4), rtol=1e-10)
     np.testing.assert_allclose(jax.jit(jax.grad(rmse))(10.0, 2e4), jax.grad(rmse)(10.0, 2e4), rtol=1e-10)
+
+
+def test_a_parameter_file_of_a_dict_tree_is_refused_with_the_reason(tmp_path):
+    # save_params used to fail with "ArrayImpl is not JSON serializable" (arrays) or write a file that no
+    # loader could read back (floats); files, sweeps and export read dataclass fields by name
+    with pytest.raises(jf.ParameterError, match="allowed: the controller's parameter dataclass"):
+        jf.io.save_params(tmp_path / "p.json", "mine", {"kp": jnp.asarray(20.0)})
+    assert not (tmp_path / "p.json").exists()

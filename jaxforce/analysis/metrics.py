@@ -59,7 +59,15 @@ def _safe_div(a: Array, b: Array) -> Array:
 
 
 def from_accumulators(acc: Accumulators) -> Metrics:
-    """Metrics from the running sums of :func:`jaxforce.simulate` (jit/vmap/grad friendly)."""
+    """Metrics from the running sums of :func:`jaxforce.simulate` (jit/vmap/grad friendly).
+
+    Args:
+      acc: the run's :class:`Accumulators` (``SimResult.acc``; any batch shape, as vmapped runs give).
+
+    Returns:
+      :class:`Metrics` of the same batch shape: errors in N (RMSE, MAE, MaxAE), MaxAE in % of the fixed
+      0.2 N peak, efforts in V summed over the effort window, fractions dimensionless (see the fields).
+    """
     n = acc.n
     rmse = jnp.sqrt(_safe_div(acc.sum_e2, n))
     tot = acc.effort_nn + acc.effort_s

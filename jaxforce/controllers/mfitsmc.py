@@ -108,7 +108,15 @@ class MFITSMCParams:
 
 
 def tde_factor(g_bar: Array, g: Array) -> Array:
-    """``|1 - g_bar^-1 g|``: the per-sample contraction of the TDE error; stable iff < 1."""
+    """``|1 - g_bar^-1 g|``: the per-sample contraction of the time-delay-estimation error; stable iff < 1.
+
+    Args:
+      g_bar: the controller's constant nominal input gain (MFITSMC's ``g_bar``), N/s per V.
+      g: the plant's actual input gain, N/s per V; scalars or arrays (broadcast).
+
+    Returns:
+      the contraction factor, dimensionless, of the broadcast shape.
+    """
     return jnp.abs(1.0 - jnp.asarray(g) / jnp.asarray(g_bar))
 
 
