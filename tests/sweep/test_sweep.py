@@ -237,7 +237,7 @@ def test_status_thresholds_from_toml_and_flags_reach_the_runs(tmp_path, table_wh
     assert set(t["status"]) == {"large_error"} and np.all(t["maxae"] > 0.002)
     base = table_whole["status"][(table_whole["plant.m"] == 0.1) & (table_whole["params.gains.beta"] == 1000)]
     assert len(base) == 2 and "large_error" not in set(base)
-    with pytest.raises(jf.ParameterError, match=r"s.toml: \[status\]: unknown status threshold\(s\) \['band'\]"):
+    with pytest.raises(jf.ParameterError, match=r"s.toml: \[status\] with --status: unknown status threshold\(s\) \['band'\]"):
         S.load_config(tmp_path / "s.toml", status={"band": 0.1})
     with pytest.raises(jf.ParameterError, match=r"StatusThresholds.saturation_share = -1 is outside"):
         S.load_config(tmp_path / "s.toml", status={"saturation_share": -1.0})
