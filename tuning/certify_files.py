@@ -50,28 +50,18 @@ def certify_files(cfg, files: Sequence[str], out_dir: str | Path, *, force: bool
       (``stability``, ``sets``) with ``passes`` (per set and ``both``) and ``certified`` (``None`` in float32,
       which certifies nothing).
     """
-    import jax
-
     from jaxforce import rundir
     from jaxforce.io import atomic_write_text, manifest, write_json
 
     from . import certify as cert
-    from .pipeline import set_verdicts, setup
+    from .pipeline import certify_point, setup
 
     loaded = load_files(cfg, files)
     conf = study(cfg, files)
     rd = rundir.prepare(out_dir, conf, command="tune --certify", force=force)
     s = setup(cfg)
-    sets = {"train": (s.train_obj, s.train), "heldout": (s.heldout_obj, s.heldout)}
-    x64 = bool(jax.config.jax_enable_x64)
-    rmax = cfg.optimizer.radius_max
-    out = {"config": cfg.name, "radius_max": rmax, "n_train": s.train.size, "n_heldout": s.heldout.size,
-           "files": {}}
-    for path, params in loaded:
-        rec = cert.certify(s.ctrl, cert.exact(params), s.train_obj.world, sets)
-        rec["passes"] = set_verdicts(rec, rmax)
-        rec["certified"] = rec["passes"]["both"] if x64 else None
-        out["files"][path] = rec
+    out = {"config": cfg.name, "radius_max": cfg.optimizer.radius_max, "n_train": s.train.size,
+           "n_heldout": s.heldout.size, "files": {path: certify_point(s, cert.exact(params)) for path, params in loaded}}
     doc = dict(out, manifest=manifest(conf, cfg.seed))
     write_json(rd.path / "certify.json", doc)
     atomic_write_text(rd.path / "certify.md", markdown(out))

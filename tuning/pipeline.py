@@ -227,15 +227,10 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
         base_params = cert.exact(s.reparam.to_params(b["z"]))
 
     t2 = time.perf_counter()
-    sets = {"train": (s.train_obj, s.train), "heldout": (s.heldout_obj, s.heldout)}
     world = s.train_obj.world
-    certification = {"start": cert.certify(s.ctrl, p_start, world, sets),
-                     "tuned": cert.certify(s.ctrl, p_tuned, world, sets)}
+    certification = {"start": certify_point(s, p_start), "tuned": certify_point(s, p_tuned)}
     if base_params is not None:
-        certification["baseline"] = cert.certify(s.ctrl, base_params, world, sets)
-    for c in certification.values():
-        c["passes"] = set_verdicts(c, cfg.optimizer.radius_max)
-        c["certified"] = c["passes"]["both"] if x64 else None  # float32 verdicts certify nothing (report note)
+        certification["baseline"] = certify_point(s, base_params)
     if base_params is not None:
         comparison = _compare(st, b, s.eval_train(z0), tune_s, grad_cost_ratio, picked=pick,
                               returned_loss=exact_loss.get(pick, s.eval_train(z0)),
@@ -266,8 +261,7 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
                     certified=certification["baseline"]["certified"], worst_radius=worst("baseline"))
     rec_cert = certification[recommended]
     save_params(out / "best_params.json", s.ctrl.name, chosen, Ts=s.train_obj.world.Ts, tuned_by=f"jaxforce tune (recommended: {recommended})",
-                config=cfg.name, certified=rec_cert["certified"],
-                worst_radius={n: v["radius"]["max"] for n, v in rec_cert["sets"].items()})
+                config=cfg.name, certified=rec_cert["certified"], worst_radius=worst(recommended))
     rep = {
         "name": cfg.name,
         "controller": s.ctrl.name,
@@ -312,6 +306,16 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
 
 NO_CANDIDATE = {True: "start (no certified candidate)", False: "start (no candidate passes the float32 check)"}
 """``picked`` when no gradient iterate passes the certificate on the training worlds, by ``x64``."""
+
+
+def certify_point(s: Setup, params) -> dict:
+    """:func:`tuning.certify.certify` of exact-sign ``params`` on the run's training and held-out worlds, with
+    ``passes`` (:func:`set_verdicts`) and ``certified`` (``None`` in float32: its verdicts certify nothing)."""
+    sets = {"train": (s.train_obj, s.train), "heldout": (s.heldout_obj, s.heldout)}
+    rec = cert.certify(s.ctrl, params, s.train_obj.world, sets)
+    rec["passes"] = set_verdicts(rec, s.cfg.optimizer.radius_max)
+    rec["certified"] = rec["passes"]["both"] if jax.config.jax_enable_x64 else None
+    return rec
 
 
 def set_verdicts(record: dict, radius_max: float) -> dict:
