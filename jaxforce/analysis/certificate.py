@@ -76,6 +76,15 @@ SETTLED_TOL = 1e-2
 FORCES = (0.02, 0.1, 0.2)
 """Default operating forces of the certificate, N: the paper reference's trough, middle and peak."""
 
+F0_MAX = 10.0
+"""Largest operating force of a linearisation, N: a force ``F0`` is in ``(0, F0_MAX]`` (the Hunt-Crossley
+stiffness vanishes at 0 N, so there is no loop to linearise there)."""
+
+
+def check_force(where: str, name: str, F0) -> None:
+    """Raise :class:`jaxforce.ParameterError` unless the operating force ``F0`` is in ``(0, F0_MAX]`` N."""
+    check_range(where, name, F0, 0.0, F0_MAX, lo_open=True)
+
 
 def linear_world(world: World) -> World:
     """The world reduced to the linear part of eq. 1 plus contact: no friction,
@@ -279,7 +288,7 @@ def loop_radius(controller, params, world: World, F0, *, settle: float | None = 
       Scalar radius, dimensionless (``< 1``: locally stable); ``inf`` where the operating point is
       not finite; at least ``1 + |F_eq / F0 - 1|`` where the loop did not reach ``F0`` (:func:`linearise`).
     """
-    check_range("loop_radius", "F0", F0, 0.0, 10.0, lo_open=True)
+    check_force("loop_radius", "F0", F0)
     return linearise(linear_part(controller, params), params, world, F0, settle)[0]
 
 

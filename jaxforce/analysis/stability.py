@@ -41,12 +41,12 @@ from ..controllers.compose import LearningParams
 from ..controllers.feedback import FeedbackGains, check_hurwitz, error_model, hurwitz  # noqa: F401 (check_hurwitz: re-exported)
 from ..controllers.lyapunov import solve_lyapunov
 from ..controllers.smc import SMC
+from ..paths import leaf_paths, set_paths
 from ..arguments import check_controller, check_params, check_world, describe
 from ..validation import ParameterError, check_range
 from ..world.presets import World
-from .certificate import FORCES, SETTLE, is_linear, linear_part, linearise, settled as _settled
+from .certificate import FORCES, SETTLE, check_force, is_linear, linear_part, linearise, settled as _settled
 from .metrics import from_accumulators
-from ..paths import leaf_paths, set_paths
 
 CERTIFICATE_VERDICTS = ("property1", "lyapunov", "sampled_loop", "theorem1")
 """The verdicts of :func:`stability_report` that certify gains (where they apply): the tuner's certificate
@@ -300,7 +300,7 @@ def _check_report(controller, params, world: World, forces, theorem1_min_fractio
     for i, F0 in enumerate(forces):
         if isinstance(F0, bool) or not isinstance(F0, (int, float, np.number, np.ndarray, jax.Array)) or np.ndim(F0):
             raise ParameterError(f"stability_report: forces[{i}]: got {describe(F0)}; allowed: a number in (0, 10] N")
-        check_range("stability_report", f"forces[{i}]", F0, 0.0, 10.0, lo_open=True)  # loop_radius's range
+        check_force("stability_report", f"forces[{i}]", F0)  # loop_radius's range
     check_range("stability_report", "theorem1_min_fraction", theorem1_min_fraction, 0.0, 1.0)
 
 
