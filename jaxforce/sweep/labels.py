@@ -59,6 +59,12 @@ def label(name: str) -> str:
     return f"{lab.symbol} [{lab.unit}]" if lab.unit != "-" else lab.symbol
 
 
+def unit(name: str) -> str:
+    """The displayed unit of a metric (``"-"``: dimensionless, or a name without a sweep label)."""
+    lab = SWEEP_LABELS.get(name)
+    return lab.unit if lab else "-"
+
+
 def scale(name: str) -> float:
     """Factor from the code's value of ``name`` to its displayed unit (1 for parameters)."""
     lab = SWEEP_LABELS.get(name)

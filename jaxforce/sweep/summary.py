@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from . import status as St
-from .labels import label, scale
+from .labels import label, scale, unit
 from .table import controllers_of, passed, rows_of
 
 #: Metrics summarised (higher is worse except ``thm1_fraction``).
@@ -89,16 +89,11 @@ def summarize(table: dict[str, np.ndarray], metric: str = "maxae", threshold: fl
     return out
 
 
-def _unit(metric: str) -> str:
-    text = label(metric)
-    return text.rsplit(" [", 1)[1].rstrip("]") if " [" in text else "-"
-
-
 def _in_units(criterion: str) -> str:
     """``maxae <= 0.02`` (SI, as summary.json has it) as ``maxae <= 20 mN`` (the plots' units)."""
     metric, _, value = criterion.partition(" <= ")
     try:
-        return f"{metric} <= {float(value) * scale(metric):g} {_unit(metric)}"
+        return f"{metric} <= {float(value) * scale(metric):g} {unit(metric)}"
     except ValueError:
         return criterion
 
@@ -113,7 +108,7 @@ def format_summary(summary: dict) -> str:
             head = (f"{name:<12} {s['n_points']:>7} {s['n_ok']:>7} {s['n_failed']:>7} {100 * s['pass_rate']:>6.1f}%"
                     if i == 0 else " " * 45)
             k = scale(m)  # the plots' units (mN for forces); summary.json keeps SI
-            lines.append(f"{head}  {m + ' [' + _unit(m) + ']':<24} {k * st['mean']:>10.4g} {k * st['median']:>10.4g} "
+            lines.append(f"{head}  {m + ' [' + unit(m) + ']':<24} {k * st['mean']:>10.4g} {k * st['median']:>10.4g} "
                          f"{k * st['worst']:>10.4g} {k * st['cvar']:>10.4g}")
         not_ok = ", ".join(f"{k} {v}" for k, v in s["status"].items() if v and k != "ok")
         lines.append(f"{'':<12} pass: {_in_units(s['criterion'])}, status ok and Property 1; not ok: {not_ok or 'none'}; "
