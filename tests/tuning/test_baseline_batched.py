@@ -141,28 +141,11 @@ def test_cli_help_texts():
 
 
 # -- batched per-problem tuning ----------------------------------------------------------
-def test_batched_tuning_equals_each_problem_alone():
-    from tuning.batched import scenarios_for_membrane, tune_batched
-    from tuning.objective import make_objective
-    from tuning.optimize import Tuner
+def test_batched_tuning_checks_its_problems_before_compiling():
+    # (that batched tuning equals tuning each problem alone: the two-device test below)
+    from tuning.batched import tune_batched
 
     cfg = tconfig.from_dict(_data())
-    mems = [(2.0e4, 6.0e5, 1.5), (6.0e4, 3.0e6, 1.7)]
-    res = tune_batched(cfg, mems)
-    assert len(res) == 2
-    ctrl, _ = tconfig.start_params(cfg)
-    rp = tconfig.build_reparam(cfg)
-    obj = make_objective(ctrl, rp, cfg.train, cfg.objective)
-    for (lam, gamma, nu), r in zip(mems, res):
-        sc = scenarios_for_membrane(cfg.train, lam, gamma, nu)
-        tu = Tuner(obj, sc, cfg.optimizer, cfg.seed)
-        alone = tu.run(tu.init(rp.init()), progress=False)
-        assert_tree_allclose(r["z_final"], alone.z, rtol=1e-9, atol=1e-12)
-        assert [h["accepted"] for h in r["history"]] == [h["accepted"] for h in alone.history]
-        np.testing.assert_allclose([h["loss"] for h in r["history"]], [h["loss"] for h in alone.history], rtol=1e-9)
-        assert r["objective"] <= r["start_objective"]
-        assert float(r["params"].smc.boundary) == 0.0
-    assert res[0]["objective"] != res[1]["objective"]  # two different problems
     # the sweep's physical limits (one definition): nu in (1, 5], gamma >= 0
     with pytest.raises(ParameterError, match=r"membrane.nu = 0.5 is outside the allowed range \(1, 5\]"):
         tune_batched(cfg, [(2e4, 6e5, 0.5)])
@@ -189,7 +172,7 @@ res = tune_batched(cfg, mems)
 ctrl, _ = tconfig.start_params(cfg)
 rp = tconfig.build_reparam(cfg)
 obj = make_objective(ctrl, rp, cfg.train, cfg.objective)
-err = 0.0
+err, loss_err, same_accepted = 0.0, 0.0, True
 tu = Tuner(obj, scenarios_for_membrane(cfg.train, *mems[0]), cfg.optimizer, cfg.seed)
 for m, r in zip(mems, res):
     tu.train = scenarios_for_membrane(cfg.train, *m)  # same shapes: one compile serves every problem
@@ -197,12 +180,19 @@ for m, r in zip(mems, res):
     for k in alone.z:
         a, b = np.asarray(r["z_final"][k]), np.asarray(alone.z[k])
         err = max(err, float(np.max(np.abs(a - b) / (1e-12 + np.abs(b)))))
-print(json.dumps({"devices": len(jax.devices()), "n": len(res), "rel_err": err}))
+    la, lb = (np.asarray([h["loss"] for h in h_], float) for h_ in (r["history"], alone.history))
+    loss_err = max(loss_err, float(np.max(np.abs(la - lb) / np.abs(lb))))
+    same_accepted &= [h["accepted"] for h in r["history"]] == [h["accepted"] for h in alone.history]
+print(json.dumps({"devices": len(jax.devices()), "n": len(res), "rel_err": err, "loss_err": loss_err,
+                  "same_accepted": same_accepted, "objectives": [r["objective"] for r in res],
+                  "starts": [r["start_objective"] for r in res],
+                  "boundaries": [float(r["params"].smc.boundary) for r in res]}))
 """
 
 
 def test_batched_tuning_split_over_two_devices_equals_each_problem_alone():
-    """Three problems on two XLA host devices (so one padded slot): each equals its run alone."""
+    """Batched tuning (three problems on two XLA host devices, so one padded slot) equals tuning each
+    problem alone: final point, per-step losses and accepted steps; each ends no worse than its start."""
     import os
     import subprocess
     import sys
@@ -214,7 +204,9 @@ def test_batched_tuning_split_over_two_devices_equals_each_problem_alone():
     assert out.returncode == 0, out.stderr[-2000:]
     got = json.loads(out.stdout.strip().splitlines()[-1])
     assert got["devices"] == 2 and got["n"] == 3
-    assert got["rel_err"] < 1e-9
+    assert got["rel_err"] < 1e-9 and got["loss_err"] < 1e-9 and got["same_accepted"]
+    assert all(o <= s for o, s in zip(got["objectives"], got["starts"])) and got["boundaries"] == [0.0] * 3
+    assert len(set(got["objectives"])) == 3  # three different problems
 
 
 # -- honest headline and history plot (issue 17) -------------------------------------------

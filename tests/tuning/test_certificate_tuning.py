@@ -42,40 +42,34 @@ def test_scenario_radii_are_the_loop_radius_of_each_distinct_world(tiny):
 
 
 def test_barrier_adds_its_value_and_exact_gradient(tiny):
+    from tuning.objective import distinct_worlds
+    from tuning.optimize import Tuner
+
     s = tiny
     on = dataclasses.replace(s.train_obj, cfg=dataclasses.replace(s.train_obj.cfg, w_radius=3.0, radius_width=0.05),
                              radius_max=0.9)
     off = s.train_obj
     z = s.reparam.init()
     b = 1e-6
-    barrier = lambda z_: on.barrier(on.params_at(z_, b), s.train)
+    # one linearisation per distinct world (4 scenarios, one world) ...
+    rows = distinct_worlds(s.train)
+    assert rows == (0,)
+    once = dataclasses.replace(on, barrier_rows=rows)
+    barrier = lambda z_: once.barrier(once.params_at(z_, b), s.train)
     val, grad = jax.jit(jax.value_and_grad(barrier))(z)  # one compile for both (eager: two, ~2x the time)
     assert float(val) > 0
     # the certificate linearises the u_F part (eq. 13): the feedback gains move it, the learning and
     # adaptive laws' parameters (frozen in the linearisation) do not
     for k, v in grad.items():
         assert (np.any(np.asarray(v) != 0) if k.startswith("gains.") else np.all(np.asarray(v) == 0)), k
-    np.testing.assert_allclose(on.loss(z, s.train, b)[0] - off.loss(z, s.train, b)[0], val, rtol=1e-10)
-    # forward mode, the tuner's for a few gains (reverse mode equals it: test_tuning.py)
+    # ... gives what the objective that linearises every scenario adds to the loss and, in forward mode
+    # (the tuner's for a few gains; reverse mode equals it: test_tuning.py), to its gradient
     l1, _, g1 = on.loss_and_grad(z, s.train, b, 0.0, forward=True)
     l0, _, g0 = off.loss_and_grad(z, s.train, b, 0.0, forward=True)
     np.testing.assert_allclose(l1 - l0, val, rtol=1e-10)
     for k in z:
         np.testing.assert_allclose(np.asarray(g1[k]) - np.asarray(g0[k]), np.asarray(grad[k]), rtol=1e-7, atol=1e-12)
-    # one linearisation per distinct world (4 scenarios, one world): the same value and gradient
-    from tuning.objective import distinct_worlds
-
-    rows = distinct_worlds(s.train)
-    assert rows == (0,)
-    once = dataclasses.replace(on, barrier_rows=rows)
-    barrier1 = lambda z_: once.barrier(once.params_at(z_, b), s.train)
-    val1, g_once = jax.jit(jax.value_and_grad(barrier1))(z)
-    np.testing.assert_allclose(val1, val, rtol=1e-14)
-    for k in z:
-        np.testing.assert_allclose(np.asarray(g_once[k]), np.asarray(grad[k]), rtol=1e-12, atol=1e-15)
     # the tuner sets the rows itself when every step's batch is the whole training set
-    from tuning.optimize import Tuner
-
     assert Tuner(on, s.train, s.cfg.optimizer, 0).obj.barrier_rows == rows
     assert Tuner(off, s.train, s.cfg.optimizer, 0).obj.barrier_rows is None  # no barrier: nothing to do
 
