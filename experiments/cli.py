@@ -1,5 +1,11 @@
 """``jaxforce experiment {table1,table2,effort,robustness,figures,all}``: parsing only.
 
+Examples:
+
+    jaxforce experiment all                                  # the paper's experiments: experiments/results
+    jaxforce experiment all --tuned                          # and with the tuned sets, side by side
+    jaxforce experiment table1 --seeds 2 --duration-scale 0.2 --out runs/quick   # a quick check
+
 The numerical precision is set here (``--dtype``, default float64), before any
 computation; the logic lives in :mod:`experiments.runner`.
 """

@@ -15,7 +15,6 @@ from __future__ import annotations
 import itertools
 import json
 import time
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -55,10 +54,19 @@ def _eval(jf, ctrl, make, values, seeds=3, duration=5.0):
 
 
 def main(argv=None) -> int:
+    from jaxforce.cli.main import guarded  # bad input: one line, exit code 2
+
+    return guarded("python -m experiments.default_gains", lambda: _main(argv))
+
+
+def _main(argv=None) -> int:
     from jaxforce.validation import Parser  # usage errors in one line, exit code 2
     ap = Parser(prog="python -m experiments.default_gains", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="experiments/default_gains_results")
     args = ap.parse_args(argv)
+    from jaxforce.io import ensure_writable_dir
+
+    out = ensure_writable_dir(args.out)  # before the grid is computed
     from jaxforce._xla.flags import apply
 
     apply(fast=True)  # the same XLA:CPU setting as the jaxforce CLI
@@ -119,10 +127,10 @@ def main(argv=None) -> int:
                       for i, p in enumerate(pairs)]
     md += ["", f"Wall time: {time.time() - t0:.0f} s on {jax.device_count()} device(s), {jax.devices()[0].platform}.", ""]
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "default_gains.json").write_text(json.dumps(rows, indent=1))
-    (out / "default_gains.md").write_text("\n".join(md))
+    from jaxforce.io import atomic_write_text
+
+    atomic_write_text(out / "default_gains.json", json.dumps(rows, indent=1))
+    atomic_write_text(out / "default_gains.md", "\n".join(md))
     print("\n".join(md))
     return 0
 

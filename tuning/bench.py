@@ -1,6 +1,6 @@
 """Benchmark: cost of one gradient of the tuning objective relative to one forward pass of the same batch.
 
-    python -m tuning.bench [--config tuning/configs/robust_membranes.toml] [--repeats 3] [--out tuning/results/bench.json]
+    python -m tuning.bench [--config tuning/configs/robust_membranes.toml] [--repeats 7] [--out tuning/results/bench.json]
 
 Compares reverse mode with and without ``SimOptions(checkpoint=True)`` and
 forward mode (``jax.jacfwd``, one tangent per tuned scalar). After compiling
@@ -54,11 +54,16 @@ def main(argv=None) -> int:
 def _main(argv) -> int:
     from jaxforce.validation import Parser  # usage errors in one line, exit code 2
     ap = Parser(prog="python -m tuning.bench", description=__doc__.splitlines()[0])
-    ap.add_argument("--config", default="tuning/configs/robust_membranes.toml")
-    ap.add_argument("--repeats", type=int, default=7)
-    ap.add_argument("--dtype", choices=("float32", "float64"), default=None)
-    ap.add_argument("--out", default="tuning/results/bench.json")
+    ap.add_argument("--config", default="tuning/configs/robust_membranes.toml",
+                    help="tuning config whose training batch is timed (default: the robust config)")
+    ap.add_argument("--repeats", type=int, default=7, help="interleaved timing rounds, >= 1 (default 7)")
+    ap.add_argument("--dtype", choices=("float32", "float64"), default=None, help="override the config's dtype")
+    ap.add_argument("--out", default="tuning/results/bench.json", help="the JSON file to write (a file, not a folder)")
     args = ap.parse_args(argv)
+    from jaxforce import ParameterError
+
+    if args.repeats < 1:
+        raise ParameterError(f"--repeats = {args.repeats}; allowed: an integer >= 1")
     from jaxforce._xla.flags import apply
 
     apply(fast=True)  # the same XLA:CPU setting as the jaxforce CLI

@@ -1,6 +1,6 @@
 """Gradient estimators against pycma at equal simulations: training and held-out objective vs simulations used.
 
-    python -m tuning.compare                                        # all problems, 5 seeds, the configs' budgets
+    python -m tuning.compare --out runs/compare                     # paper, robust, highdim; 5 seeds, the configs' budgets
     python -m tuning.compare --problems paper,robust --seeds 5 --budget 1080 --out tuning/results/compare
     python -m tuning.compare --problems paper --seeds 2 --budget 108 --methods pathwise,cmaes --out /tmp/c  # smoke
     python -m tuning.compare --problems robust --optimizer guard_scale=1 --out /tmp/c  # another [optimizer]
@@ -487,11 +487,11 @@ def _parser():
     ap.add_argument("--budget", type=int, default=None,
                     help="simulations per run (default: each problem config's baseline.budget)")
     ap.add_argument("--out", default="tuning/results/compare",
-                    help="output folder; one holding another study's compare.json is refused (see --force), one "
+                    help="output folder (default tuning/results/compare, the committed study of record); one holding another study's compare.json is refused (see --force), one "
                          "holding this study's keeps the problems it completed")
     ap.add_argument("--force", action="store_true",
                     help="replace OUT's compare.json even when it is another study's, and recompute every problem")
-    ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--quiet", action="store_true", help="no progress lines")
     ap.add_argument("--train-objective", action="append", default=[], metavar="KEY=VALUE",
                     help="train the gradient methods on a surrogate: replace this field of each problem's "
                          "[objective] (repeatable, e.g. maxae=pnorm p=16); every reported value, pycma's "

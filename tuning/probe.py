@@ -9,8 +9,8 @@ training set, fixed noise seeds) at the start point ``z0`` and at
 ``z0 +- step`` along each tuned coordinate of ``z`` (log-gain units for the
 positive gains), and flags the start as a *local maximum* along a coordinate
 when both neighbours are lower: there the pathwise gradient describes
-wiggles, not the trend (docs/tuning.md, "Why smoothing is needed").
-Writes ``probe.json`` into ``--out`` (if given) with the config, the seed,
+wiggles, not the trend (docs/tuning.md, "Gradient estimators" and "Trust region").
+Writes ``probe.json`` and ``probe.md`` into ``--out`` (if given) with the config, the seed,
 every value and the run's manifest.
 """
 

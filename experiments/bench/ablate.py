@@ -220,6 +220,12 @@ def markdown(res: dict) -> str:
 
 
 def main(argv=None) -> int:
+    from jaxforce.cli.main import guarded  # bad input: one line, exit code 2
+
+    return guarded("python -m experiments.bench.ablate", lambda: _main(argv))
+
+
+def _main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["--worker"]:
         return _worker(argv[1])
@@ -237,8 +243,9 @@ def main(argv=None) -> int:
     for field, v, lo in (("--n", a.n, 1), ("--steps", a.steps, 1), ("--repeats", a.repeats, 1),
                          ("--group", 0 if a.group is None else a.group, 0)):
         if v < lo:
-            print(f"ablate: error: {field} = {v} is outside the allowed range: >= {lo}", file=sys.stderr)
-            return 2
+            from jaxforce import ParameterError
+
+            raise ParameterError(f"{field} = {v} is outside the allowed range: >= {lo}")
     base = Options(group=a.group, swept_nu=a.swept_nu, dtype=a.dtype)
     res = run(a.n, a.steps, a.repeats, base, a.variants)
     md = markdown(res)

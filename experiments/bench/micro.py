@@ -81,6 +81,12 @@ def run(lanes: int, iterations: int, repeats: int) -> dict:
 
 
 def main(argv=None) -> int:
+    from jaxforce.cli.main import guarded  # bad input: one line, exit code 2
+
+    return guarded("python -m experiments.bench.micro", lambda: _main(argv))
+
+
+def _main(argv=None) -> int:
     from jaxforce.validation import Parser  # usage errors in one line, exit code 2
     ap = Parser(prog="python -m experiments.bench.micro", description=__doc__.splitlines()[0])
     ap.add_argument("--lanes", type=int, default=32, help="array length (default 32: one sweep group)")
@@ -88,8 +94,11 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--json", default=None, help="also write the result here")
     a = ap.parse_args(argv)
-    if a.lanes < 1 or a.iterations < 1 or a.repeats < 1:
-        ap.error("--lanes, --iterations and --repeats must be >= 1")
+    for flag, v in (("--lanes", a.lanes), ("--iterations", a.iterations), ("--repeats", a.repeats)):
+        if v < 1:
+            from jaxforce import ParameterError
+
+            raise ParameterError(f"{flag} = {v}; allowed: an integer >= 1")
     from jaxforce._xla.flags import apply
 
     apply()

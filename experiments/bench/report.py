@@ -59,7 +59,7 @@ def run_benchmark(cfg: dict, out_dir: str, name: str = "bench") -> int:
     """Run every group, print the table, write ``<out>/<name>.json`` and ``.md``; 0 if the check passed."""
     from tqdm import tqdm
 
-    from jaxforce.io import ensure_writable_dir, manifest, write_json
+    from jaxforce.io import atomic_write_text, ensure_writable_dir, manifest, write_json
 
     out = ensure_writable_dir(out_dir)
     results: dict = {}
@@ -76,7 +76,7 @@ def run_benchmark(cfg: dict, out_dir: str, name: str = "bench") -> int:
     _strip_trajectories(doc["results"])
     write_json(out / f"{name}.json", doc)
     md = markdown(results, summary, cfg)
-    (Path(out) / f"{name}.md").write_text(md)
+    atomic_write_text(Path(out) / f"{name}.md", md)
     print(md)
     print(f"wrote {out / (name + '.json')} and {out / (name + '.md')}")
     return 0 if summary["check_ok"] else 1

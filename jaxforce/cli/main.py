@@ -1,4 +1,4 @@
-"""Command-line interface: ``jaxforce {simulate,export,experiment,tune,sweep,bench}``.
+"""Command-line interface: ``jaxforce {simulate,export,experiment,tune,sweep,box,map,bench}``.
 
 The CLI parses arguments and calls library functions; it holds no logic.
 Each subcommand lives in its own module exposing ``add_arguments(parser)``
@@ -16,6 +16,7 @@ import argparse
 import importlib
 import re
 import sys
+import textwrap
 
 SUBCOMMANDS = {
     "simulate": ("jaxforce.cli.simulate", "simulate one closed-loop run, print metrics, write results and figures"),
@@ -66,7 +67,8 @@ def _parser(wanted: str | None) -> tuple[argparse.ArgumentParser, dict]:
         if name == wanted:
             modules[name] = importlib.import_module(mod)
             doc = (modules[name].__doc__ or "").split("\n", 1)
-            p.epilog = doc[1].strip() if len(doc) > 1 and doc[1].strip() else None
+            rest = textwrap.dedent(doc[1]).strip("\n") if len(doc) > 1 else ""  # examples keep their indent
+            p.epilog = rest if rest.strip() else None
             modules[name].add_arguments(p)
     return parser, modules
 

@@ -30,7 +30,6 @@ import platform
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 from .._xla.flags import cpu_has_avx512, preferred_vector_width
 
@@ -188,6 +187,12 @@ HEADER = (
 
 
 def main(argv: list[str] | None = None) -> int:
+    from ..cli.main import guarded  # bad input: one line, exit code 2
+
+    return guarded("python -m jaxforce.sweep.bench", lambda: _main(argv))
+
+
+def _main(argv: list[str] | None = None) -> int:
     from ..validation import Parser  # usage errors in one line, exit code 2
     ap = Parser(prog="python -m jaxforce.sweep.bench", description=__doc__.splitlines()[0])
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
@@ -211,6 +216,11 @@ def main(argv: list[str] | None = None) -> int:
     if a.worker:
         print(json.dumps(_worker(a)))
         return 0
+    if a.repeats < 1 and not a.skip_targets:
+        ap.error(f"--repeats must be >= 1; got {a.repeats}")
+    from ..io import ensure_writable_dir
+
+    out = ensure_writable_dir(a.out)  # before anything is measured
     dur = 1.0 if a.quick else a.duration
     n_target = min(a.n, 1024) if a.quick else a.n
     sizes = [int(s) for s in a.sizes.split(",")] if a.sizes else (
@@ -219,8 +229,6 @@ def main(argv: list[str] | None = None) -> int:
     report = {"machine": _machine(), "targets": [], "scaling": []}
     print(f"machine: {report['machine']}")
     if not a.skip_targets:
-        if a.repeats < 1:
-            ap.error(f"--repeats must be >= 1; got {a.repeats}")
         configs = [
             ("float64", a.host_devices, False, None), ("float32", a.host_devices, False, None),
             ("float64", 1, False, None), ("float64", a.host_devices, True, None), ("float32", a.host_devices, True, None),
@@ -261,9 +269,9 @@ def main(argv: list[str] | None = None) -> int:
         report["machine"]["loadavg_end"] = os.getloadavg()
     except OSError:  # pragma: no cover
         pass
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "sweep_bench.json").write_text(json.dumps(report, indent=2))
+    from ..io import atomic_write_text
+
+    atomic_write_text(out / "sweep_bench.json", json.dumps(report, indent=2))
     print(f"\nwrote {out / 'sweep_bench.json'}")
     return 0
 

@@ -252,6 +252,27 @@ def test_module_tools_give_usage_errors_in_one_line(module, capsys, monkeypatch)
     assert "--no-such-flag" in err[0] or "required" in err[0], err
 
 
+# ... and a bad value is one line and exit code 2 too, before anything is computed (these tools
+# used to print a traceback, or refuse their --out only after the work).
+@pytest.mark.parametrize("module, argv, words", [
+    ("experiments.gpu_sweep", ["--n", "100", "--n", "0"], "--n = 0"),
+    ("experiments.gpu_sweep", ["--n", "100", "--out", "FILE"], "cannot be created"),
+    ("experiments.bench.ablate", ["--repeats", "0"], "--repeats = 0"),
+    ("experiments.bench.micro", ["--lanes", "0"], "--lanes = 0"),
+    ("experiments.default_gains", ["--out", "FILE"], "cannot be created"),
+    ("jaxforce.sweep.bench", ["--out", "FILE"], "cannot be created"),
+    ("tuning.bench", ["--repeats", "0"], "--repeats = 0"),
+])
+def test_module_tools_give_bad_values_in_one_line(module, argv, words, tmp_path, capsys):
+    import importlib
+
+    (tmp_path / "file").write_text("x")
+    argv = [str(tmp_path / "file" / "sub") if a == "FILE" else a for a in argv]
+    assert importlib.import_module(module).main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"python -m {module}: error: ") and words in err[0], err
+
+
 @pytest.mark.parametrize("argv, field", [
     (["simulate", "--out", ""], "--out"),
     (["simulate", "--params", ""], "--params"),  # used to run the default gains

@@ -52,4 +52,4 @@ def test_process_wide_settings_get_their_own_worker_flags(tmp_path):
 def test_bad_option_one_line_exit_2(capsys):
     assert ablate.main(["--n", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["ablate: error: --n = 0 is outside the allowed range: >= 1"]
+    assert err == ["python -m experiments.bench.ablate: error: --n = 0 is outside the allowed range: >= 1"]
