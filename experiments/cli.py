@@ -21,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="experiments/results", help="output folder (default: experiments/results)")
     parser.add_argument("--seeds", type=int, default=8, help="noise seeds per case, 1-1024 (default: 8)")
     parser.add_argument("--duration-scale", type=float, default=1.0,
-                        help="multiply the paper's durations (10 s / 5 s), in (0, 10]; < 1 for quick checks")
+                        help="multiply the paper's durations (10 s / 5 s), in [0.001, 10]; < 1 for quick checks")
     parser.add_argument("--params", action="append", default=[], metavar="[NAME=]FILE",
                         help="parameter file for one controller (repeatable); NAME= insists on that controller")
     parser.add_argument("--controllers", default=None,
@@ -65,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
     jax.config.update("jax_enable_x64", args.dtype == "float64")
 
     import jaxforce as jf
+    from jaxforce.validation import check_distinct
 
     from . import paper, runner, tuned
 
@@ -75,8 +76,7 @@ def run(args: argparse.Namespace) -> int:
         raise jf.ParameterError(f"--params = {args.params!r} and --tuned were both given; --tuned uses the defaults "
                                 "and the tuned sets of --tuned-dir only")
     ctrls = tuple(c.strip() for c in args.controllers.split(",") if c.strip()) if args.controllers else paper.CONTROLLERS
-    if len(set(ctrls)) < len(ctrls):
-        raise jf.ParameterError(f"--controllers = {args.controllers!r} names a controller twice; allowed: each once")
+    check_distinct("--controllers", ctrls)
     params, files = _load_params(args.params)
     cfg = runner.Config(out=args.out, seeds=args.seeds, duration_scale=args.duration_scale, world=args.world,
                         controllers=ctrls, params=params, param_files=files, dtype=args.dtype, force=args.force,

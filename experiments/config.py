@@ -69,8 +69,9 @@ class Config:
             scale = float(self.duration_scale)
         except (TypeError, ValueError):
             scale = float("nan")
-        if not 0.0 < scale <= 10.0:  # also refuses NaN
-            raise jf.ParameterError(f"duration_scale = {self.duration_scale!r} is outside the allowed range (0, 10]")
+        if not 1e-3 <= scale <= 10.0:  # also refuses NaN; 1e-3 of the paper's 5 s is 5 control steps
+            raise jf.ParameterError(f"duration_scale = {self.duration_scale!r} is outside the allowed range "
+                                    "[0.001, 10] (0.001: 5 ms of the paper's 5 s runs)")
         if self.world not in jf.WORLD_PRESETS:
             raise jf.ParameterError(f"world preset {self.world!r} is unknown; allowed: {sorted(jf.WORLD_PRESETS)}")
         if self.dtype not in ("float32", "float64"):

@@ -32,6 +32,7 @@ import numpy as np
 
 from .io import ParamsFile, params_to_json
 from .units import leaves, quantity
+from .validation import ParameterError
 
 FORMATS = ("json", "yaml", "c-header")
 """Export formats."""
@@ -81,6 +82,10 @@ def certificate_problems(pf: ParamsFile, ctrl=None) -> list[str]:
     from .analysis.stability import exact_sign, stability_report
     from .controllers import controller
 
+    flag = pf.extra.get("certified")
+    if flag is not None and not isinstance(flag, bool):  # "false" or 0 must not pass as certified
+        raise ParameterError(f"parameter file {str(pf.path)!r}: certified = {flag!r}; allowed: true, false or "
+                             "null (as jaxforce tune writes it)")
     ctrl = controller(pf.controller) if ctrl is None else ctrl
     world = certificate_world(pf)
     rep = stability_report(ctrl, exact_sign(pf.params), world).as_dict()

@@ -73,11 +73,14 @@ def style(controller_name: str) -> Style:
 
 
 def parse_formats(spec: str | Iterable[str]) -> tuple[str, ...]:
-    """``"png,pdf"`` -> ``("png", "pdf")``; an unknown or empty list is a :class:`ParameterError`."""
+    """``"png,pdf"`` -> ``("png", "pdf")`` (case and a leading dot ignored, repeats dropped); an unknown
+    format, an empty list or an empty item (``"png,"``) is a :class:`ParameterError`."""
     items = [s.strip().lower().lstrip(".") for s in (spec.split(",") if isinstance(spec, str) else spec)]
-    items = [s for s in items if s]
-    if not items:
+    if not any(items):
         raise ParameterError(f"--format = {spec!r} is empty; allowed: a comma-separated list of {list(FORMATS)}")
+    if not all(items):
+        raise ParameterError(f"--format = {spec!r} has an empty value; allowed: a comma-separated list of "
+                             f"{list(FORMATS)}")
     bad = [s for s in items if s not in FORMATS]
     if bad:
         raise ParameterError(f"--format: {bad[0]!r} is not a figure format; allowed: {list(FORMATS)}")

@@ -111,14 +111,21 @@ def check_nonzero(ref: Reference, duration: float, Ts: float = 1e-3) -> None:
     track (e.g. a sinusoid with ``freq = 0``, a zero ``peak``, or a step
     after the end of the run); its metrics would be meaningless.
     """
-    t = np.arange(max(1, int(round(duration / Ts)))) * Ts
-    F, _ = evaluate(ref, jnp.asarray(t))
-    if np.any(np.asarray(F) != 0.0):
-        return
-    if ref.kind in ("sinusoid", "chirp") and float(ref.peak) > 0.0:
+    n = max(1, int(round(duration / Ts)))
+    t = np.arange(n) * Ts
+    head = min(n, 100_000)  # a long run is usually decided by its first 100 s
+    for part in (t[:head], t[head:]):
+        if part.size and np.any(np.asarray(evaluate(ref, jnp.asarray(part))[0]) != 0.0):
+            return
+    periodic = ref.kind in ("sinusoid", "chirp") and float(ref.peak) > 0.0
+    if periodic and n == 1:  # the one step is t = 0, a trough of the paper's sinusoid
+        field = f"duration = {duration:g} s (one control step of Ts = {Ts:g} s, at t = 0, where F_d = 0)"
+        allowed = f"a duration >= {2 * Ts:g} s or offset (preload) > 0 N"
+    elif periodic:
         field = f"Reference.freq = {float(ref.freq):g} Hz" + (
             f" and freq_end = {float(ref.freq_end):g} Hz" if ref.kind == "chirp" else "")
-        allowed = "freq in (0, 1000] Hz or offset (preload) > 0 N"
+        allowed = (f"a frequency in (0, 1000] Hz that is not a multiple of the sampling rate 1/Ts = {1 / Ts:g} Hz "
+                   "(sampled there, the sinusoid stays at its 0 N trough), or offset (preload) > 0 N")
     elif float(ref.peak) == 0.0:
         field, allowed = "Reference.peak = 0 N", "peak in (0, 10] N or offset (preload) > 0 N"
     else:

@@ -102,6 +102,19 @@ def check_list(where: str, name: str, value: Any) -> None:
                              f"array), e.g. [{value!r}]")
 
 
+def check_distinct(label: str, values) -> None:
+    """Raise :class:`ParameterError` when ``values`` (a repeatable flag's, e.g. ``--controller``) holds an
+    item twice: it would be computed twice, or silently once."""
+    seen, twice = set(), []
+    for v in values:
+        if v in seen and v not in twice:
+            twice.append(v)
+        seen.add(v)
+    if twice:
+        raise ParameterError(f"{label} = {list(values)!r} names {', '.join(map(repr, twice))} more than once; "
+                             "allowed: each once")
+
+
 def check_int(where: str, name: str, value: Any, lo: int, hi: int | None = None) -> None:
     """Raise :class:`ParameterError` unless ``value`` is an integer in ``[lo, hi]``."""
     if not isinstance(value, (int, np.integer)) or isinstance(value, bool):
@@ -140,3 +153,20 @@ def field_overrides(items: Iterable[str], cls: type, where: str) -> dict[str, An
             what = "bool (true or false)" if kinds[key] is bool else kinds[key].__name__
             raise ParameterError(f"{where} {key} = {val!r} is not a {what}") from None
     return out
+
+
+def guarded(prog: str, body) -> int:
+    """``body()``'s exit code, with the CLI's contract for the failures every command shares: bad input
+    (:class:`jaxforce.ParameterError`) is one line ``<prog>: error: ...`` on stderr and code 2, Ctrl-C is
+    code 130. Every entry point (``jaxforce <command>``, ``python -m tuning.compare``, ...) runs through it."""
+    import sys
+
+    try:
+        return int(body() or 0)
+    except ParameterError as exc:
+        message = " ".join(str(exc).split())  # always one line
+        print(f"{prog}: error: {message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130

@@ -165,6 +165,33 @@ def test_a_file_marked_certified_false_is_refused(tmp_path, capsys):
     assert "/* WARNING: NOT CERTIFIED" in cap.out and "tuning worlds" in cap.out and "WARNING" in cap.err
 
 
+@pytest.mark.parametrize("flag", ["false", 0, "no", "yes"])
+def test_a_certified_flag_that_is_not_a_boolean_is_refused(tmp_path, capsys, flag):
+    # a string "false" used to pass as certified: only the JSON boolean false was refused
+    doc = json.loads(open(SHIPPED).read())
+    doc["certified"] = flag
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps(doc))
+    assert main(["export", "--params", str(path), "--allow-unstable"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"certified = {flag!r}; allowed: true, false or null" in err
+
+
+def test_a_bad_out_is_refused_before_the_certificate(tmp_path, capsys, monkeypatch):
+    import jaxforce.export as ex
+
+    def never(*a, **k):
+        raise AssertionError("the certificate was computed before --out was checked")
+
+    monkeypatch.setattr(ex, "certificate_problems", never)
+    (tmp_path / "file").write_text("x")
+    for out, words in ((tmp_path, "is a folder"), (tmp_path / "file" / "x.h", "is a file"),
+                       (tmp_path / "none" / "x.h", "does not exist")):
+        assert main(["export", "--params", SHIPPED, "--format", "c-header", "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and words in err, err
+
+
 def test_a_certified_shipped_file_exports_without_warning(tmp_path, capsys):
     out = tmp_path / "jf_gains.h"
     assert main(["export", "--params", SHIPPED, "--format", "c-header", "--out", str(out)]) == 0

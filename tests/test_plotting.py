@@ -25,3 +25,15 @@ def test_divergence_note_does_not_cover_the_y_label(monkeypatch, t_div):
     note = next(c for c in ax.texts if c.get_text().startswith("DIVERGED")).get_window_extent(r)
     assert not note.overlaps(ax.yaxis.label.get_window_extent(r))
     assert ax.bbox.x0 <= note.x0 and note.x1 <= ax.bbox.x1  # inside the axes, whichever side of the line
+
+
+def test_format_lists_refuse_empty_items():
+    from jaxforce import ParameterError
+    from jaxforce.plotting import parse_formats
+
+    assert parse_formats("PNG,.pdf,png") == ("png", "pdf")
+    for spec in ("png,", ",png", "png,,pdf"):  # used to be dropped silently
+        with pytest.raises(ParameterError, match="has an empty value"):
+            parse_formats(spec)
+    with pytest.raises(ParameterError, match="is empty"):
+        parse_formats(" , ")

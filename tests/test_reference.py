@@ -49,3 +49,16 @@ def test_zero_reference_refused_unless_preloaded():
             check_nonzero(ref, 5.0)
     check_nonzero(jf.sinusoid(0.0, offset=0.1), 5.0)
     check_nonzero(jf.Reference(kind="step", t0=4.0), 5.0)
+
+
+def test_zero_reference_message_names_the_cause():
+    # the messages used to blame freq and quote a range that contained the value given
+    from jaxforce.reference import check_nonzero
+
+    with pytest.raises(jf.ParameterError, match="not a multiple of the sampling rate 1/Ts = 1000 Hz"):
+        check_nonzero(jf.sinusoid(1000.0), 5.0)
+    with pytest.raises(jf.ParameterError, match=r"duration = 0.001 s \(one control step"):
+        check_nonzero(jf.sinusoid(0.5), 0.001)
+    check_nonzero(jf.Reference(kind="step", t0=150.0), 200.0)  # decided after the first 100 s
+    with pytest.raises(jf.ParameterError, match="Reference.t0 = 250 s"):
+        check_nonzero(jf.Reference(kind="step", t0=250.0), 200.0)

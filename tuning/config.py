@@ -57,12 +57,47 @@ def _choice(where: str, name: str, v: Any, choices: tuple[str, ...]) -> None:
         raise ParameterError(f"{where}.{name} = {v!r} is not one of {list(choices)}")
 
 
-def _check_list_fields(obj: Any, where: str) -> None:
-    """Every field of dataclass ``obj`` whose default is a tuple holds a list or tuple
-    (:func:`jaxforce.validation.check_list`)."""
+def _check_list_fields(obj: Any, where: str, names: dict | None = None) -> None:
+    """Every field of dataclass ``obj`` holds a value of its annotated type, before any range check
+    compares it: a list or tuple where the default is one (:func:`jaxforce.validation.check_list`), and
+    for the scalar annotations ``bool``, ``int``, ``float`` (finite) and ``str`` (each optionally
+    ``| None``) a value of that type, as do the elements of ``tuple[float, ...]`` / ``tuple[int, ...]`` /
+    ``tuple[str, ...]``. ``names`` maps a field to its name in the TOML file (``out_dir`` -> ``output.dir``)."""
+    names = names or {}
     for f in dataclasses.fields(obj):
+        v, label = getattr(obj, f.name), names.get(f.name, f"{where}.{f.name}")
         if isinstance(f.default, tuple):
-            check_list(where, f.name, getattr(obj, f.name))
+            check_list(*label.rsplit(".", 1), v)
+        ann = str(f.type).replace(" ", "")
+        if ann.startswith("tuple[") and ann.endswith(",...]"):
+            for x in v:
+                _check_type(label, x, ann[len("tuple["):-len(",...]")], element=True)
+        else:
+            _check_type(label, v, ann)
+
+
+# Ranges beyond the type: what the simulator runs (jaxforce.reference: freq <= 1000 Hz; jaxforce.simulate:
+# at most 1e8 control steps of 1 ms), plant factors b_scale / m_scale, and the learning rate in z.
+MAX_FREQ = 1000.0  # Hz
+MAX_DURATION = 1e5  # s
+MAX_PLANT_SCALE = 100.0
+MAX_LR = 10.0  # log-gain units per step
+
+_KINDS = {"bool": "true or false", "int": "an integer", "float": "a finite number", "str": "a string"}
+
+
+def _check_type(label: str, v: Any, ann: str, element: bool = False) -> None:
+    kind, optional = ann.removesuffix("|None"), ann.endswith("|None")
+    if kind not in _KINDS or (optional and v is None):
+        return
+    ok = {"bool": isinstance(v, bool),
+          "int": isinstance(v, int) and not isinstance(v, bool),
+          "float": isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v),
+          "str": isinstance(v, str)}[kind]
+    if not ok:
+        what = f"{label}: {v!r}" if element else f"{label} = {v!r}"
+        each = "each element " if element else ""
+        raise ParameterError(f"{what}; allowed: {each}{_KINDS[kind]}" + (" or unset" if optional else ""))
 
 
 def _is_number_tree(v: Any) -> bool:
@@ -135,11 +170,16 @@ class ScenarioConfig:
         for m in self.membranes:
             _choice(where, "membranes", m, tuple(jaxforce.MEMBRANES))
         for f in self.freqs:
-            _check_pos(where, "freqs", f)
-        _check_pos(where, "duration", self.duration)
+            if not 0 < f <= MAX_FREQ:
+                raise ParameterError(f"{where}.freqs: {f!r} Hz; allowed: a frequency in (0, {MAX_FREQ:g}] Hz")
+        if not 0 < self.duration <= MAX_DURATION:
+            raise ParameterError(f"{where}.duration = {self.duration!r} s; allowed: (0, {MAX_DURATION:g}] s")
         _check_pos(where, "n_sampled", self.n_sampled, integer=True, allow_zero=True)
         for b in self.b_scale + self.m_scale:
-            _check_pos(where, "b_scale/m_scale", b)
+            if not 0 < b <= MAX_PLANT_SCALE:
+                raise ParameterError(f"{where}.b_scale/m_scale: {b!r}; allowed: a factor in (0, {MAX_PLANT_SCALE:g}]")
+        if self.membrane_seed < 0:
+            raise ParameterError(f"{where}.membrane_seed = {self.membrane_seed!r}; allowed: an integer >= 0")
         if not self.freqs:
             raise ParameterError(f"{where}.freqs is empty; allowed: a list of at least one frequency > 0 (Hz)")
         if not self.seeds:
@@ -345,6 +385,8 @@ class OptimizerConfig:
         _check_list_fields(self, w)
         _check_pos(w, "iterations", self.iterations, integer=True)
         _check_pos(w, "lr", self.lr)
+        if self.lr > MAX_LR:
+            raise ParameterError(f"optimizer.lr = {self.lr!r}; allowed: (0, {MAX_LR:g}] (a step in z: log-gain units)")
         _choice(w, "schedule", self.schedule, ("constant", "cosine", "exponential"))
         _check_pos(w, "lr_final_frac", self.lr_final_frac)
         _check_pos(w, "warmup", self.warmup, integer=True, allow_zero=True)
@@ -481,6 +523,7 @@ class BaselineConfig:
     budget: int = 0
 
     def check(self) -> None:
+        _check_list_fields(self, "baseline")
         _choice("baseline", "method", self.method, ("cmaes", "random", "none"))
         _check_pos("baseline", "popsize", self.popsize, integer=True, allow_zero=True)
         if self.method == "cmaes" and self.popsize == 1:  # pycma: "number of weights must be >= 2"
@@ -637,8 +680,12 @@ def check(cfg: TuneConfig, *, baseline: bool = True) -> Reparam:
     ``baseline=False`` where no baseline runs (``--per-scenario``, ``--check-grad``,
     :func:`tuning.batched.tune_batched`): its budget is then not checked against one generation.
     """
-    if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or cfg.seed < 0:
+    _check_list_fields(cfg, "config", names={"out_dir": "output.dir", "checkpoint_every": "output.checkpoint_every",
+                                             "params": "tune.params", "rbf_box": "tune.rbf_box"})
+    if cfg.seed < 0:
         raise ParameterError(f"config.seed = {cfg.seed!r} must be an integer >= 0")
+    if not cfg.out_dir:
+        raise ParameterError("output.dir = ''; allowed: a folder path")
     _choice("config", "dtype", cfg.dtype, ("float32", "float64"))
     check_list("tune", "params", cfg.params)
     for n in cfg.params:

@@ -79,9 +79,10 @@ def _main(argv) -> int:
     ap.add_argument("--out", default=None, help="folder for probe.json / probe.md (default: print only)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     a = ap.parse_args(argv)
-    bad = [s for s in a.steps if not (math.isfinite(s) and s > 0)]
+    bad = [s for s in a.steps if not (math.isfinite(s) and 0 < s <= 10)]
     if bad:
-        raise ParameterError(f"--steps = {bad[0]:g} is outside the allowed range: finite z-steps > 0 (log-gain units)")
+        raise ParameterError(f"--steps = {bad[0]:g} is outside the allowed range: z-steps in (0, 10] (log-gain "
+                             "units: 10 is a factor e^10 on a gain)")
     from jaxforce._xla.flags import apply
 
     apply()

@@ -23,6 +23,7 @@ DEFAULT_SIZES = (1, 16, 256, 4096, 16384)
 SHIPPED_OUT = "experiments/bench/results"  # the tracked results docs/performance.md quotes
 QUICK_OUT = "runs/bench-quick"  # scratch folder of --quick
 MIN_DURATION = 1e-3  # s: one control step of the default world
+MAX_DURATION = 1e3  # s: the longest single run or batch run the benchmark times
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,10 +35,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--repeats", type=int, default=None,
                         help="timed calls per measurement, >= 1 (default 15; quick 2)")
     parser.add_argument("--duration", type=float, default=None,
-                        help="single-run and gradient duration, s, >= 0.001 (default 5; quick 0.05)")
+                        help="single-run and gradient duration, s, in [0.001, 1000] (default 5; quick 0.05)")
     parser.add_argument(
         "--batch-duration", type=float, default=None,
-        help="duration of each run in the batched measurements, s, >= 0.001 (default 0.2; quick 0.02; "
+        help="duration of each run in the batched measurements, s, in [0.001, 1000] (default 0.2; quick 0.02; "
              "throughput is per run-step)",
     )
     parser.add_argument("--sizes", type=int, nargs="+", default=None,
@@ -62,9 +63,9 @@ def check_flags(args: argparse.Namespace) -> None:
         if v is not None and v < 1:
             raise ParameterError(f"{flag} = {v} is outside the allowed range: an integer >= 1")
     for flag, v in (("--duration", args.duration), ("--batch-duration", args.batch_duration)):
-        if v is not None and not (math.isfinite(v) and v >= MIN_DURATION):
-            raise ParameterError(f"{flag} = {v:g} is outside the allowed range: a finite duration >= "
-                                 f"{MIN_DURATION:g} s (one control step)")
+        if v is not None and not (math.isfinite(v) and MIN_DURATION <= v <= MAX_DURATION):
+            raise ParameterError(f"{flag} = {v:g} is outside the allowed range: a duration in [{MIN_DURATION:g}, "
+                                 f"{MAX_DURATION:g}] s (one control step to the longest benchmarked run)")
     bad = [n for n in args.sizes or () if n < 1]
     if bad:
         raise ParameterError(f"--sizes = {bad[0]} is outside the allowed range: batch sizes >= 1")

@@ -51,6 +51,15 @@ def run(args: argparse.Namespace) -> int:
 
     from ..controllers import controller
 
+    out = None if args.out is None else Path(args.out)
+    if out is not None:  # the cheap checks of --out before the certificate is computed
+        if out.is_dir():
+            raise ParameterError(f"--out {str(out)!r} is a folder; give a file name")
+        folder = out.parent
+        if not folder.is_dir():
+            what = "is a file" if folder.exists() else "does not exist"
+            raise ParameterError(f"--out {str(out)!r}: its folder {str(folder)!r} {what}; allowed: a file in an "
+                                 "existing folder")
     pf = read_params_file(args.params, expect=args.controller)
     ctrl = controller(pf.controller)
     if not args.allow_unstable:  # gains `simulate` refuses must not reach a hardware controller unremarked
@@ -62,12 +71,9 @@ def run(args: argparse.Namespace) -> int:
     text = export(pf, args.format, problems)
     if problems:
         print("jaxforce export: " + " ".join(warning_text(problems).split()), file=sys.stderr)
-    if args.out is None:
+    if out is None:
         sys.stdout.write(text)
         return 0
-    out = Path(args.out)
-    if out.is_dir():
-        raise ParameterError(f"--out {str(out)!r} is a folder; give a file name")
     if out.exists() and not args.force and out.read_text(errors="replace") != text:
         raise ParameterError(f"--out {str(out)!r} exists with other content; use --force to overwrite it")
     try:

@@ -18,6 +18,8 @@ import re
 import sys
 import textwrap
 
+from ..validation import guarded  # noqa: F401  (re-exported: every entry point's contract)
+
 SUBCOMMANDS = {
     "simulate": ("jaxforce.cli.simulate", "simulate one closed-loop run, print metrics, write results and figures"),
     "export": ("jaxforce.cli.export", "write tuned gains for a hardware controller (JSON, YAML or a C header)"),
@@ -71,23 +73,6 @@ def _parser(wanted: str | None) -> tuple[argparse.ArgumentParser, dict]:
             p.epilog = rest if rest.strip() else None
             modules[name].add_arguments(p)
     return parser, modules
-
-
-def guarded(prog: str, body) -> int:
-    """``body()``'s exit code, with the CLI's contract for the failures every command shares: bad input
-    (:class:`jaxforce.ParameterError`) is one line ``<prog>: error: ...`` on stderr and code 2, Ctrl-C is
-    code 130. Every entry point (``jaxforce <command>``, ``python -m tuning.compare``, ...) runs through it."""
-    from ..validation import ParameterError
-
-    try:
-        return int(body() or 0)
-    except ParameterError as exc:
-        message = " ".join(str(exc).split())  # always one line
-        print(f"{prog}: error: {message}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{prog}: interrupted", file=sys.stderr)
-        return 130
 
 
 def main(argv: list[str] | None = None) -> int:

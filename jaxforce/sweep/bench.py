@@ -187,7 +187,7 @@ HEADER = (
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ..cli.main import guarded  # bad input: one line, exit code 2
+    from ..validation import guarded  # bad input: one line, exit code 2
 
     return guarded("python -m jaxforce.sweep.bench", lambda: _main(argv))
 

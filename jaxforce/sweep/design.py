@@ -48,7 +48,8 @@ def count(where: str, value: Any) -> int:
         x = number(where, value, text=True)
         value = int(x) if x.is_integer() else value
     if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or not 1 <= value <= MAX_POINTS:
-        raise ParameterError(f"{where} = {value!r}: the number of points must be an integer in the allowed "
+        shown = f"{float(value):g}" if isinstance(value, (int, np.integer)) and abs(value) > 1e15 else repr(value)
+        raise ParameterError(f"{where} = {shown}: the number of points must be an integer in the allowed "
                              f"range [1, {MAX_POINTS:.0e}]")
     return int(value)
 

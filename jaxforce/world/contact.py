@@ -110,7 +110,10 @@ def membrane(name: str = "single_layer") -> Membrane:
     try:
         return MEMBRANES[name]
     except KeyError:
-        raise ParameterError(f"membrane preset {name!r} is unknown; allowed: {sorted(MEMBRANES)}") from None
+        pathlike = isinstance(name, str) and ("/" in name or name.endswith((".json", ".toml")))
+        hint = " (read as a preset: there is no file of that name)" if pathlike else ""
+        raise ParameterError(f"membrane preset {name!r} is unknown{hint}; allowed: {sorted(MEMBRANES)} or a "
+                             "membrane file (JSON/TOML)") from None
 
 
 def contact_force(x: Array, v: Array, mem: Membrane) -> Array:

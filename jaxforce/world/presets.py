@@ -11,6 +11,8 @@ Presets (spec section 3):
 
 from __future__ import annotations
 
+import math
+
 from .._pytree import pytree, static_field
 from .contact import Membrane, membrane
 from .drive import Drive
@@ -94,9 +96,16 @@ def check_start(w: World, x0) -> None:
     Call it before simulating: the closed loop would run and diverge.
     """
     lo, hi = w.plant.travel
-    check_range("simulate", "x0", x0, -1e3, 1e3)  # finite first
-    if not lo <= float(x0) <= hi:
-        raise ParameterError(f"x0 = {float(x0):g} m is outside the stage travel [{lo:g}, {hi:g}] m (Plant.travel, "
+    try:
+        v = float(x0)
+    except (TypeError, ValueError):
+        v = math.nan
+    if isinstance(x0, bool) or not math.isfinite(v):
+        raise ParameterError(f"x0 = {x0!r} is not finite; allowed: a position (m) in the stage travel "
+                             f"[{lo:g}, {hi:g}] m (Plant.travel)")
+    if not lo <= v <= hi:
+        shown = f"{v:g}"
+        raise ParameterError(f"x0 = {shown} m is outside the stage travel [{lo:g}, {hi:g}] m (Plant.travel, "
                              "around the membrane surface x = 0)")
 
 

@@ -40,6 +40,7 @@ def calls(monkeypatch):
     (["--duration", "-1"], "--duration = -1"),
     (["--duration", "0"], "--duration = 0"),
     (["--duration", "nan"], "--duration = nan"),
+    (["--duration", "1e300"], "--duration = 1e+300"),  # crashed in the worker, and its traceback was stored
     (["--batch-duration", "0"], "--batch-duration = 0"),
     (["--repeats", "0"], "--repeats = 0"),
     (["--sizes", "4", "0"], "--sizes = 0"),

@@ -297,11 +297,12 @@ def test_parameter_file_for_wrong_controller(tmp_path):
     (["--dpi", "0"], "dpi = 0 is outside"),
     (["--seeds", "0"], "seeds = 0 is outside"),
     (["--duration-scale", "nan"], "duration_scale = nan is outside"),
+    (["--duration-scale", "1e-300"], "duration_scale = 1e-300 is outside the allowed range [0.001, 10]"),  # ran 0 steps
     (["--controllers", ","], "controllers = '' is empty"),
     (["--tuned-dir", "somewhere"], "--tuned-dir = 'somewhere' was given without --tuned"),
     (["--tuned", "--params", "x.json"], "--params = ['x.json'] and --tuned were both given"),
     (["--tuned", "--tuned-dir", "/nonexistent/tb"], "tuned-dir = '/nonexistent/tb' is not a folder"),
-    (["--controllers", "proposed,proposed"], "names a controller twice"),  # ran it twice
+    (["--controllers", "proposed,proposed"], "names 'proposed' more than once"),  # ran it twice
     (["--params", "proposed="], "an empty controller name or file"),  # said "'.' is a folder"
 ])
 def test_cli_bad_input_one_line_exit_2(tmp_path, capsys, argv, field):

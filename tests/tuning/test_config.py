@@ -247,3 +247,39 @@ def test_float32_report_certifies_nothing_and_recommends_by_the_float32_check():
     tuned = [l for l in console_lines(rep) if l.lstrip().startswith("tuned")]
     assert tuned[0].endswith("passes the float32 check on train worlds: False")
     assert "certified: no (float32 run, re-check in float64)" in tuned[2]
+
+
+# Every field is checked for its type before any range check compares it (these used to raise TypeError
+# or ValueError deep in the run: a list as the controller, a string as cvar_alpha or membrane_seed, a
+# number as start_params, a list as output.dir), and values the simulator cannot run are refused here.
+@pytest.mark.parametrize("override, words", [
+    ({"controller": []}, "config.controller = []; allowed: a string"),
+    ({"objective": {"cvar_alpha": "s"}}, "objective.cvar_alpha = 's'; allowed: a finite number"),
+    ({"objective": {"cvar_alpha": True}}, "objective.cvar_alpha = True; allowed: a finite number"),
+    ({"start_params": 3}, "config.start_params = 3; allowed: a string"),
+    ({"output": {"dir": []}}, "output.dir = []; allowed: a string"),
+    ({"train": {"membrane_seed": "s"}}, "train.membrane_seed = 's'; allowed: an integer"),
+    ({"train": {"membrane_seed": -1}}, "train.membrane_seed = -1; allowed: an integer >= 0"),
+    ({"optimizer": {"guard": "s"}}, "optimizer.guard = 's'; allowed: true or false"),
+    ({"optimizer": {"trim_factor": float("inf")}}, "optimizer.trim_factor = inf; allowed: a finite number"),
+    ({"optimizer": {"smoothing_start": "x"}}, "optimizer.smoothing_start = 'x'; allowed: a finite number or unset"),
+    ({"optimizer": {"lr": 1e300}}, "optimizer.lr = 1e+300; allowed: (0, 10]"),
+    ({"train": {"freqs": [1e300]}}, "train.freqs: 1e+300 Hz; allowed: a frequency in (0, 1000] Hz"),
+    ({"heldout": {"duration": 1e300}}, "heldout.duration = 1e+300 s; allowed: (0, 100000] s"),
+    ({"train": {"b_scale": [1e300]}}, "train.b_scale/m_scale: 1e+300; allowed: a factor in (0, 100]"),
+    ({"train": {"seeds": ["a"]}}, "train.seeds: 'a'; allowed: each element an integer"),
+    ({"baseline": {"sigma0": "x"}}, "baseline.sigma0 = 'x'; allowed: a finite number"),
+])
+def test_every_field_has_its_type_and_range_checked(override, words):
+    with pytest.raises(ParameterError) as exc:
+        tconfig.load("tuning/configs/tiny.toml", override)
+    assert words in str(exc.value), str(exc.value)
+
+
+def test_every_shipped_config_passes_the_type_checks():
+    import glob
+
+    files = sorted(glob.glob("tuning/configs/**/*.toml", recursive=True))
+    assert len(files) >= 10
+    for f in files:
+        tconfig.load(f)

@@ -177,3 +177,10 @@ def test_help_states_the_default_out_and_the_shipped_command(capsys):
     assert "jaxforce map --lhs 1024 --budget 12 --out tuning/results/tissue_box/map" in text
     assert "--lhs 256" not in text and "until" not in text and "python -m" not in text
     assert "--force" in text
+
+
+def test_a_controller_given_twice_is_refused(tmp_path, monkeypatch, capsys):
+    never(monkeypatch)  # used to be accepted into the study, and mapped twice
+    assert main(["map", *TINY, "--controller", "proposed", "--out", str(tmp_path / "map")]) == 2
+    assert "names 'proposed' more than once; allowed: each once" in one_line_error(capsys)
+    assert not (tmp_path / "map").exists()

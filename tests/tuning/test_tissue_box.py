@@ -355,3 +355,21 @@ def test_stable_share_help_gives_the_defaults(capsys):
         stable_share.main(["--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert "(default 1024)" in text and "(default 77)" in text
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--freq", "0.5", "--freq", "0.5"], "--freq = [0.5, 0.5] names 0.5 more than once"),
+    (["--controller", "proposed", "--controller", "proposed"], "names 'proposed' more than once"),
+])
+def test_box_cli_refuses_a_repeated_frequency_or_controller(args, words, tmp_path, monkeypatch, capsys):
+    from jaxforce.cli import main
+    from tuning.tissue import summary
+
+    def never(*a, **k):
+        raise AssertionError("simulated before checking the flags")
+
+    monkeypatch.setattr(summary, "box_summary", never)
+    assert main(["box", "--n", "2", *args, "--out", str(tmp_path / "box")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words in err, err
+    assert not (tmp_path / "box").exists()

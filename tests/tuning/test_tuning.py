@@ -252,14 +252,14 @@ def test_probe_tiny(tmp_path):
     assert res["manifest"]["seed"] == 0 and res["manifest"]["config"]["steps"] == [0.5]
 
 
-@pytest.mark.parametrize("step", ["0", "-0.5", "nan", "inf"])
+@pytest.mark.parametrize("step", ["0", "-0.5", "nan", "inf", "1e300"])
 def test_probe_refuses_non_positive_or_non_finite_steps(tmp_path, capsys, step):
     from tuning import probe
 
     out = tmp_path / "probe"
     assert probe.main(["--config", TINY, "--steps", "0.25", step, "--quiet", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
-    assert "\n" not in err and "--steps" in err and "> 0" in err, err
+    assert "\n" not in err and "--steps" in err and "(0, 10]" in err, err
     assert not out.exists()
 
 

@@ -49,6 +49,7 @@ def run(args) -> int:
 
     jax.config.update("jax_enable_x64", True)
     from jaxforce import ParameterError
+    from jaxforce.validation import check_distinct
     from jaxforce.sweep import params_files_from_paths
 
     from . import summary
@@ -56,6 +57,8 @@ def run(args) -> int:
 
     sample = BoxSample(n=args.n, seed=args.seed, duration=args.duration, world=args.world, offset=args.offset)
     freqs, controllers = tuple(args.freqs or (0.5, 1.0)), tuple(args.controllers or summary.CONTROLLERS)
+    check_distinct("--freq", freqs)
+    check_distinct("--controller", controllers)
     params = dict(params_files_from_paths(args.params_files)) if args.params_files else None
     if args.params_files and len(params) < len(args.params_files):
         raise ParameterError(f"--params {' '.join(args.params_files)}: two files of one controller; "

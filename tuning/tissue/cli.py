@@ -116,6 +116,8 @@ def run(args) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    from jaxforce.validation import check_distinct
+
     from . import mapping
 
     if args.replot:
@@ -124,6 +126,7 @@ def run(args) -> int:
         return 0
     design = _design(args, mapping)
     controllers = tuple(args.controllers or mapping.CONTROLLERS)
+    check_distinct("--controller", controllers)
     kw = dict(budget=args.budget, robust_set=args.robust, memory_limit=args.memory_limit, too_large=args.too_large)
     plan = mapping.check_map(design, controllers, **kw)  # bad input, then the output folder, before anything compiles
     folder = mapping.open_folder(args.out, mapping.study(design, controllers, args.budget, args.robust),
