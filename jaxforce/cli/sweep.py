@@ -149,6 +149,14 @@ def _overrides(args: argparse.Namespace, sweep) -> dict:
     return ov
 
 
+# The sweep's design and run flags, none of which the benchmark reads (argparse dest names).
+BENCH_IGNORES = ("config", "controllers", "controller", "params_files", "world", "membrane", "freq", "peak", "offset",
+                 "duration", "x0", "grid", "ranges", "random", "lhs", "seed", "chunk_size", "memory_limit",
+                 "refuse_large", "dtype", "host_devices", "distributed", "force_limit", "status", "metric",
+                 "threshold", "cvar_alpha", "heatmap", "heatmap_metric", "formats", "dpi", "json", "resume", "force")
+# (--resume's unset value is "auto"; --no-resume is False and so passes unnoticed: it has nothing to skip)
+
+
 def check_flags(args: argparse.Namespace) -> None:
     """Flag ranges and combinations that no config field checks (ParameterError, before JAX starts)."""
     from ..validation import ParameterError
@@ -164,6 +172,12 @@ def check_flags(args: argparse.Namespace) -> None:
         raise ParameterError(f"--process-id = {args.process_id} is outside the allowed range [0, --num-processes - 1]")
     if args.bench_quick and not args.bench:
         raise ParameterError("--bench-quick only applies with --bench; add --bench or drop it")
+    if args.bench:  # the benchmark has its own design; a sweep flag given with it would be ignored
+        ignored = [f"--{dest.replace('_', '-')}" for dest in BENCH_IGNORES
+                   if getattr(args, dest, None) not in (None, False, [], "auto")]  # "auto": --resume unset
+        if ignored:
+            raise ParameterError(f"--bench runs the throughput benchmark alone (python -m jaxforce.sweep.bench); "
+                                 f"{', '.join(ignored)} would be ignored; allowed with it: --bench-quick, --out")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -173,7 +187,8 @@ def run(args: argparse.Namespace) -> int:
     if args.bench:
         from ..sweep import bench as sweep_bench
 
-        return sweep_bench.main(["--quick"] if args.bench_quick else [])
+        out = "runs/sweep_bench" if args.out == "runs/sweep" else args.out  # the benchmark's own default folder
+        return sweep_bench.main((["--quick"] if args.bench_quick else []) + ["--out", out])
     if args.host_devices is not None and not 1 <= args.host_devices <= 4096:
         raise ParameterError(f"--host-devices = {args.host_devices} is outside the allowed range [1, 4096]")
     from .._xla.flags import apply, usable_cores

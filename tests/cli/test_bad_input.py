@@ -173,6 +173,9 @@ def test_inconsistent_flags_sweep_and_tune(tmp_path, capsys):
     sweep = ["sweep", "--host-devices", "1", "--grid", "membrane.nu=1.3,1.7", "--out", str(tmp_path / "s")]
     clear_error(capsys, sweep + ["--coordinator", "localhost:1234"], "--distributed")
     clear_error(capsys, sweep + ["--bench-quick"], "--bench")
+    # --bench used to ignore every sweep flag given with it, --out included
+    msg = clear_error(capsys, sweep + ["--bench"], "--bench runs the throughput benchmark alone")
+    assert "--grid, --host-devices would be ignored" in msg, msg
     tune = ["tune", "--config", "tuning/configs/tiny.toml", "--out", str(tmp_path / "t")]
     clear_error(capsys, tune + ["--check-grad", "--resume"], "--check-grad")
     clear_error(capsys, tune + ["--stop-after", "-1"], "--stop-after")
