@@ -105,6 +105,11 @@ class SweepConfig:
         for name in ("controllers", "formats", "heatmap", "grid", "ranges", "params_files"):
             if getattr(self, name) is not None:  # heatmap may be None
                 check_list(w, name, getattr(self, name))
+        for name in ("world", "membrane"):  # a table or a number used to be a TypeError deep in the loader
+            v = getattr(self, name)
+            if not isinstance(v, str) or not v.strip():
+                allowed = "a world preset name" if name == "world" else "a membrane preset name or a JSON/TOML file"
+                raise ParameterError(f"{w}.{name} = {v!r}; allowed: {allowed} (a non-empty string)")
         for name, lo, hi, lo_open in _NUMBERS:
             v = number(f"{w}.{name}", getattr(self, name))
             check_range(w, name, v, lo, hi, lo_open=lo_open, hi_open=name == "cvar_alpha")

@@ -192,8 +192,10 @@ def lhs(n: int, d: int, rng: np.random.Generator) -> np.ndarray:
     return u
 
 
-def build_design(config: Any) -> Design:
+def build_design(config: Any, check_size=None) -> Design:
     """The design of a :class:`jaxforce.SweepConfig`: grid product times samples, seeds split off.
+    ``check_size(n)``, if given, is called with the number of points before the table is built (a
+    memory check refuses a 1e8-point design at once instead of after building it).
 
     Raises:
       ParameterError: no axis at all, an axis twice, a sampler without ranges
@@ -222,6 +224,8 @@ def build_design(config: Any) -> Design:
     n_samp = n_samples if sampler != "none" else 1
     if n_grid * n_samp > MAX_POINTS:
         raise ParameterError(f"sweep: {n_grid * n_samp} points is more than {MAX_POINTS}; split the sweep")
+    if check_size is not None:
+        check_size(n_grid * n_samp)
     if grid:
         mesh = np.meshgrid(*[np.asarray(a.values) for a in grid], indexing="ij")
         values = np.stack([m.ravel() for m in mesh], axis=1)

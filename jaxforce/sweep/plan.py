@@ -81,9 +81,11 @@ def load_controllers(cfg: SweepConfig) -> tuple[tuple[str, Any, Any], ...]:
     return tuple(out)
 
 
-def _check_points(design: Design, targets, world, reference, ctrls, x0, duration: float) -> None:
+def _check_points(design: Design, targets, world, reference, ctrls, x0, duration: float, ranges=()) -> None:
     """Range-check the design by building concrete objects at the extreme points of every axis, each with a
-    start inside the stage travel and a reference that is not 0 N everywhere (``duration``, s)."""
+    start inside the stage travel and a reference that is not 0 N everywhere (``duration``, s). A sampled
+    range is checked at its two ends (the first point with that column at ``lo`` and at ``hi``), not only
+    at the draws, so that a range reaching outside what the world accepts is refused whatever the sample."""
     from ..reference import check_nonzero
     from ..world.presets import check_start
 
@@ -94,8 +96,18 @@ def _check_points(design: Design, targets, world, reference, ctrls, x0, duration
     idx = {0}
     for j in range(design.values.shape[1]):
         idx.update((int(np.argmin(design.values[:, j])), int(np.argmax(design.values[:, j]))))
-    for i in sorted(idx):
-        row = [np.float64(v) for v in design.values[i]]
+    rows = [design.values[i] for i in sorted(idx)]
+    for r in ranges:
+        if r.name in design.names and design.n:
+            j = design.names.index(r.name)
+            for end in (r.lo, r.hi):
+                row = np.array(design.values[0], dtype=np.float64)
+                row[j] = end
+                rows.append(row)
+    if len(rows) > len(idx):
+        T.check_limits(targets, np.stack(rows[len(idx):]))
+    for values in rows:
+        row = [np.float64(v) for v in values]
         for name, _, params in ctrls:
             try:
                 w, _, r, x = T.apply_point(targets, row, world, params, reference, x0)
@@ -150,11 +162,10 @@ def plan(config: SweepConfig, *, n_devices: int | None = None) -> SweepPlan:
     n_steps = n_steps_for(cfg.duration, world)
     ctrls = load_controllers(cfg)
     T.check_range_limits(cfg.ranges)
-    design = build_design(cfg)
-    memory.check_table(design.n, len(ctrls))
+    design = build_design(cfg, check_size=lambda n: memory.check_table(n, len(ctrls)))
     params_by = {n: p for n, _, p in ctrls}
     targets = tuple(T.resolve(n, world, reference, params_by) for n in design.names)
-    _check_points(design, targets, world, reference, ctrls, cfg.x0, cfg.duration)
+    _check_points(design, targets, world, reference, ctrls, cfg.x0, cfg.duration, cfg.ranges)
     names = [t.name for t in targets]
     if cfg.heatmap is not None:
         for h in cfg.heatmap:

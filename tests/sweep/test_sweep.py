@@ -277,6 +277,14 @@ def test_status_thresholds_from_toml_and_flags_reach_the_runs(tmp_path, table_wh
          r"range membrane.nu = 0.99:1.9 reaches outside the physical range \(1, 5\]"),
         (dict(sampler="random", n_samples=2, ranges=(S.Range("membrane.a_hc", -0.1, 100.0),)),
          r"range membrane.a_hc = -0.1:100 reaches outside the physical range \[0, inf\)"),
+        # ... and at its ends where the world sets the limit (these ran: a draw of 2 missed the bad end)
+        (dict(sampler="lhs", n_samples=2, grid=("membrane.nu=1.2:1.9:2",), ranges=(S.Range("plant.m", -0.01, 1.0),)),
+         r"plant.m=-0.01\) for 'proposed': Plant.m = -0.01 is outside the allowed range \(0, inf\)"),
+        (dict(sampler="lhs", n_samples=2, ranges=(S.Range("sensors.force_noise", 0.0, 1.02),)),
+         r"Sensors.force_noise = 1.02 is outside the allowed range \[0, 1\]"),
+        (dict(sampler="lhs", n_samples=2, ranges=(S.Range("x0", 0.0, 0.0105),)), r"x0 = 0.0105 m is outside the stage"),
+        (dict(world={"a": 1}), r"SweepConfig.world = \{'a': 1\}; allowed: a world preset name"),  # was a TypeError
+        (dict(membrane=5), r"SweepConfig.membrane = 5; allowed: a membrane preset name or a JSON/TOML file"),
         (dict(threshold=-1), r"SweepConfig.threshold = -1 is outside the allowed range \(0, inf\)"),
         (dict(threshold="0.02"), "SweepConfig.threshold = '0.02' is not a number"),
         (dict(duration="5"), "SweepConfig.duration = '5' is not a number"),
@@ -413,3 +421,19 @@ def test_small_messages_name_their_source(tmp_path):
         S.load_table(tmp_path)
     with pytest.raises(jf.ParameterError, match=r"got \[0.0, 1.5, 3.0\]"):
         S.build_design(S.SweepConfig(grid=(S.parse_axis("seed=0:3:3"),)))
+
+
+def test_a_design_too_large_for_memory_is_refused_before_it_is_built(monkeypatch):
+    # the 1e8-point table used to be built (11 s) before the memory check refused it
+    from jaxforce.sweep import design as D
+
+    def never(*a, **k):
+        raise AssertionError("the point table was built before the size check")
+
+    monkeypatch.setattr(D.np, "meshgrid", never)
+    cfg = S.SweepConfig(grid=(S.parse_axis("membrane.nu=1.4:1.6:10000"), S.parse_axis("membrane.lam=5e3:6e3:10000")))
+    def refuse(n):
+        raise jf.ParameterError(f"{n} points")
+
+    with pytest.raises(jf.ParameterError, match="100000000 points"):
+        D.build_design(cfg, check_size=refuse)
