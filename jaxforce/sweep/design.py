@@ -40,11 +40,12 @@ def number(where: str, value: Any, text: bool = False) -> float:
     return x
 
 
-def count(where: str, value: Any) -> int:
-    """``value`` as a number of points, an integer in ``[1, MAX_POINTS]`` (``8.0`` accepted)."""
+def count(where: str, value: Any, text: bool = False) -> int:
+    """``value`` as a number of points, an integer in ``[1, MAX_POINTS]`` (``8.0`` accepted); a string
+    only where ``text`` says it is a CLI argument (a TOML ``"2"`` is refused, as :func:`number` does)."""
     if isinstance(value, float) and value.is_integer():
         value = int(value)
-    if isinstance(value, str):  # a CLI argument
+    if isinstance(value, str) and text:  # a CLI argument
         x = number(where, value, text=True)
         value = int(x) if x.is_integer() else value
     if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or not 1 <= value <= MAX_POINTS:
@@ -150,7 +151,7 @@ def parse_axis(text: str) -> Axis:
         raise ParameterError(f"--grid {text!r}: expected {form}")
     where = f"--grid {name}"
     lo, hi = number(f"{where} LO", parts[0], True), number(f"{where} HI", parts[1], True)
-    n = count(f"{where} N", parts[2])
+    n = count(f"{where} N", parts[2], text=True)
     check_user_linspace(f"grid axis {name!r}", lo, hi, n)
     return Axis.linspace(name, lo, hi, n, log)
 

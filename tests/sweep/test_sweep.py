@@ -437,3 +437,10 @@ def test_a_design_too_large_for_memory_is_refused_before_it_is_built(monkeypatch
 
     with pytest.raises(jf.ParameterError, match="100000000 points"):
         D.build_design(cfg, check_size=refuse)
+
+
+def test_a_point_count_given_as_a_string_is_refused_outside_the_cli():
+    # a TOML "2" used to be parsed as 2; the CLI's LO:HI:N text still is
+    with pytest.raises(jf.ParameterError, match="= '2': the number of points must be an integer"):
+        S.Axis.linspace("membrane.nu", 1.2, 1.9, "2")
+    assert len(S.parse_axis("membrane.nu=1.2:1.9:2").values) == 2
