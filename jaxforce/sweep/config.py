@@ -15,7 +15,7 @@ from typing import Any, Iterable
 
 from ..analysis.status import StatusThresholds, thresholds_from
 from ..plotting import check_dpi
-from ..validation import ParameterError, check_choice, check_int, check_list, check_range
+from ..validation import ParameterError, check_choice, check_distinct, check_int, check_list, check_range
 from .design import Axis, Range, check_user_linspace, count, number
 from .targets import canonical
 
@@ -215,6 +215,8 @@ def config_from_dict(data: dict, where: str = "config", **overrides: Any) -> Swe
     """Build a :class:`SweepConfig` from the nested mapping of :func:`load_config`."""
     data = dict(data)
     kw: dict[str, Any] = {}
+    if isinstance(data.get("controllers"), list):  # a name twice would be swept twice
+        check_distinct(f"{where}: controllers", data["controllers"])
     if "grid" in data:
         grid = data.pop("grid")
         if not isinstance(grid, dict) or not grid:

@@ -444,3 +444,10 @@ def test_a_point_count_given_as_a_string_is_refused_outside_the_cli():
     with pytest.raises(jf.ParameterError, match="= '2': the number of points must be an integer"):
         S.Axis.linspace("membrane.nu", 1.2, 1.9, "2")
     assert len(S.parse_axis("membrane.nu=1.2:1.9:2").values) == 2
+
+
+def test_a_config_naming_a_controller_twice_is_refused(tmp_path):
+    cfg = tmp_path / "c.toml"  # used to sweep the controller twice
+    cfg.write_text('controllers = ["proposed", "proposed"]\n[grid]\n"membrane.nu" = [1.4, 1.5, 2]\n')
+    with pytest.raises(jf.ParameterError, match="controllers = \\['proposed', 'proposed'\\] names 'proposed' more"):
+        S.load_config(cfg)
