@@ -57,7 +57,7 @@ def _choice(where: str, name: str, v: Any, choices: tuple[str, ...]) -> None:
         raise ParameterError(f"{where}.{name} = {v!r} is not one of {list(choices)}")
 
 
-def _check_list_fields(obj: Any, where: str, names: dict | None = None) -> None:
+def _check_fields(obj: Any, where: str, names: dict | None = None) -> None:
     """Every field of dataclass ``obj`` holds a value of its annotated type, before any range check
     compares it: a list or tuple where the default is one (:func:`jaxforce.validation.check_list`), and
     for the scalar annotations ``bool``, ``int``, ``float`` (finite) and ``str`` (each optionally
@@ -165,7 +165,7 @@ class ScenarioConfig:
     seeds: tuple[int, ...] = (0,)
 
     def check(self, where: str) -> None:
-        _check_list_fields(self, where)
+        _check_fields(self, where)
         _choice(where, "world", self.world, tuple(jaxforce.WORLD_PRESETS))
         for m in self.membranes:
             _choice(where, "membranes", m, tuple(jaxforce.MEMBRANES))
@@ -189,8 +189,8 @@ class ScenarioConfig:
                                  f"membrane preset {sorted(jaxforce.MEMBRANES)} or n_sampled >= 1")
         if not self.b_scale or not self.m_scale:
             raise ParameterError(f"{where}.b_scale/m_scale is empty; allowed: a list of at least one factor > 0")
-        for s in self.seeds:
-            if isinstance(s, bool) or not isinstance(s, int) or s < 0:
+        for s in self.seeds:  # each an integer: _check_fields
+            if s < 0:
                 raise ParameterError(f"{where}.seeds: {s!r} must be an integer >= 0")
 
     def n_membranes(self) -> int:
@@ -259,7 +259,7 @@ class ObjectiveConfig:
 
     def check(self) -> None:
         w = "objective"
-        _check_list_fields(self, w)
+        _check_fields(self, w)
         for n in ("w_rmse", "w_maxae", "w_effort", "w_tv", "w_overshoot"):
             _check_pos(w, n, getattr(self, n), allow_zero=True)
         _choice(w, "maxae", self.maxae, ("hard", "pnorm"))
@@ -382,7 +382,7 @@ class OptimizerConfig:
 
     def check(self) -> None:
         w = "optimizer"
-        _check_list_fields(self, w)
+        _check_fields(self, w)
         _check_pos(w, "iterations", self.iterations, integer=True)
         _check_pos(w, "lr", self.lr)
         if self.lr > MAX_LR:
@@ -523,7 +523,7 @@ class BaselineConfig:
     budget: int = 0
 
     def check(self) -> None:
-        _check_list_fields(self, "baseline")
+        _check_fields(self, "baseline")
         _choice("baseline", "method", self.method, ("cmaes", "random", "none"))
         _check_pos("baseline", "popsize", self.popsize, integer=True, allow_zero=True)
         if self.method == "cmaes" and self.popsize == 1:  # pycma: "number of weights must be >= 2"
@@ -680,19 +680,16 @@ def check(cfg: TuneConfig, *, baseline: bool = True) -> Reparam:
     ``baseline=False`` where no baseline runs (``--per-scenario``, ``--check-grad``,
     :func:`tuning.batched.tune_batched`): its budget is then not checked against one generation.
     """
-    _check_list_fields(cfg, "config", names={"out_dir": "output.dir", "checkpoint_every": "output.checkpoint_every",
+    _check_fields(cfg, "config", names={"out_dir": "output.dir", "checkpoint_every": "output.checkpoint_every",
                                              "params": "tune.params", "rbf_box": "tune.rbf_box"})
     if cfg.seed < 0:
         raise ParameterError(f"config.seed = {cfg.seed!r} must be an integer >= 0")
     if not cfg.out_dir:
         raise ParameterError("output.dir = ''; allowed: a folder path")
     _choice("config", "dtype", cfg.dtype, ("float32", "float64"))
-    check_list("tune", "params", cfg.params)
     for n in cfg.params:
         if not isinstance(n, str):
             raise ParameterError(f"tune.params: {n!r} must be a parameter path (a string, e.g. \"gains.mu\")")
-    if cfg.rbf_box != ():
-        check_list("tune", "rbf_box", cfg.rbf_box)
     for name in ("bounds", "transforms"):
         _table("tune", name, getattr(cfg, name))
     cfg.train.check("train")

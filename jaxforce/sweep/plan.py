@@ -85,7 +85,8 @@ def _check_points(design: Design, targets, world, reference, ctrls, x0, duration
     """Range-check the design by building concrete objects at the extreme points of every axis, each with a
     start inside the stage travel and a reference that is not 0 N everywhere (``duration``, s). A sampled
     range is checked at its two ends (the first point with that column at ``lo`` and at ``hi``), not only
-    at the draws, so that a range reaching outside what the world accepts is refused whatever the sample."""
+    at the draws, so that a range reaching outside what the world accepts is refused whatever the sample
+    (the ends against ``PHYSICAL_LIMITS`` are checked earlier, by ``targets.check_range_limits``)."""
     from ..reference import check_nonzero
     from ..world.presets import check_start
 
@@ -104,8 +105,6 @@ def _check_points(design: Design, targets, world, reference, ctrls, x0, duration
                 row = np.array(design.values[0], dtype=np.float64)
                 row[j] = end
                 rows.append(row)
-    if len(rows) > len(idx):
-        T.check_limits(targets, np.stack(rows[len(idx):]))
     for values in rows:
         row = [np.float64(v) for v in values]
         for name, _, params in ctrls:

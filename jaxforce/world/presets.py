@@ -104,8 +104,7 @@ def check_start(w: World, x0) -> None:
         raise ParameterError(f"x0 = {x0!r} is not finite; allowed: a position (m) in the stage travel "
                              f"[{lo:g}, {hi:g}] m (Plant.travel)")
     if not lo <= v <= hi:
-        shown = f"{v:g}"
-        raise ParameterError(f"x0 = {shown} m is outside the stage travel [{lo:g}, {hi:g}] m (Plant.travel, "
+        raise ParameterError(f"x0 = {v:g} m is outside the stage travel [{lo:g}, {hi:g}] m (Plant.travel, "
                              "around the membrane surface x = 0)")
 
 
