@@ -102,14 +102,22 @@ def check_list(where: str, name: str, value: Any) -> None:
                              f"array), e.g. [{value!r}]")
 
 
-def check_distinct(label: str, values) -> None:
-    """Raise :class:`ParameterError` when ``values`` (a repeatable flag's, e.g. ``--controller``) holds an
-    item twice: it would be computed twice, or silently once."""
+def repeated(values) -> list:
+    """The items that ``values`` holds more than once, each once, in order of their second appearance.
+    The one test for a name given twice; :func:`check_distinct` and the callers that word their own
+    message (a sweep axis, a tuned path, a compared method, a certified file) use it."""
     seen, twice = set(), []
     for v in values:
         if v in seen and v not in twice:
             twice.append(v)
         seen.add(v)
+    return twice
+
+
+def check_distinct(label: str, values) -> None:
+    """Raise :class:`ParameterError` when ``values`` (a repeatable flag's, e.g. ``--controller``) holds an
+    item twice: it would be computed twice, or silently once."""
+    twice = repeated(values)
     if twice:
         raise ParameterError(f"{label} = {list(values)!r} names {', '.join(map(repr, twice))} more than once; "
                              "allowed: each once")

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Sequence
 
 from jaxforce import ParameterError
+from jaxforce.validation import repeated
 
 RESULT_FILES = ("certify.json", "certify.md")
 
@@ -29,7 +30,7 @@ def load_files(cfg, files: Sequence[str]) -> list[tuple[str, object]]:
     for an unreadable file or one of another controller); before anything compiles."""
     from jaxforce.io import load_params
 
-    if len(set(map(str, files))) < len(files):
+    if repeated(map(str, files)):
         raise ParameterError(f"--certify {' '.join(map(str, files))}: a file given twice; allowed: distinct files")
     return [(str(f), load_params(f, expect=cfg.controller)[1]) for f in files]
 

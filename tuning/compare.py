@@ -521,11 +521,12 @@ def refuse_study_flags(a) -> None:
 def names(text: str, allowed, flag: str) -> list[str]:
     """The comma-separated names of ``flag``: known ones, each once."""
     from jaxforce import ParameterError
+    from jaxforce.validation import repeated
 
     got = [n for n in text.split(",") if n]
     if not got or any(n not in allowed for n in got):
         raise ParameterError(f"{flag} = {text!r}; allowed: a comma-separated subset of {list(allowed)}")
-    twice = sorted({n for n in got if got.count(n) > 1})
+    twice = sorted(repeated(got))
     if twice:
         raise ParameterError(f"{flag} = {text!r} names {', '.join(twice)} more than once; allowed: each of "
                              f"{list(allowed)} at most once")

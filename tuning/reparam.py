@@ -39,6 +39,7 @@ import numpy as np
 import jaxforce
 from jaxforce import ParameterError
 from jaxforce.paths import get_path, leaf_paths, set_paths
+from jaxforce.validation import repeated
 from jaxforce.paths import resolve_path as _resolve
 
 TRANSFORMS = ("auto", "log", "shifted_log", "identity")
@@ -205,17 +206,16 @@ class Reparam:
         """``entries``: names, or dicts ``{"name": ..., "transform": ..., "lo": ..., "hi": ...}``."""
         if not entries:
             raise ParameterError("tune: no parameters to tune (tune.params is empty)")
-        specs, seen = [], set()
+        specs = []
         for e in entries:
             e = {"name": e} if isinstance(e, str) else dict(e)
             unknown = set(e) - {"name", "transform", "lo", "hi"}
             if unknown or "name" not in e:
                 raise ParameterError(f"tune: parameter entry {e!r} needs 'name' and allows transform, lo, hi")
-            s = make_spec(base, e["name"], e.get("transform", "auto"), e.get("lo"), e.get("hi"))
-            if s.path in seen:
-                raise ParameterError(f"tune: parameter {s.path!r} is listed twice")
-            seen.add(s.path)
-            specs.append(s)
+            specs.append(make_spec(base, e["name"], e.get("transform", "auto"), e.get("lo"), e.get("hi")))
+            twice = repeated(s.path for s in specs)
+            if twice:
+                raise ParameterError(f"tune: parameter {twice[0]!r} is listed twice")
         return cls(base, tuple(specs))
 
     @property

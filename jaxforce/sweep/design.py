@@ -16,7 +16,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ..validation import ParameterError
+from ..validation import ParameterError, repeated
 from .targets import canonical
 
 MAX_POINTS = 10**8
@@ -216,7 +216,7 @@ def build_design(config: Any, check_size=None) -> Design:
         raise ParameterError("sweep: the design is empty (no --grid axis and no --range); give at least one axis "
                              "(for a single run use `jaxforce simulate`)")
     names = [a.name for a in grid] + [r.name for r in ranges]
-    dup = sorted({n for n in names if names.count(n) > 1})
+    dup = sorted(repeated(names))
     if dup:
         raise ParameterError(f"sweep: parameter {dup[0]!r} appears twice")
     if any(r.name == "seed" for r in ranges):

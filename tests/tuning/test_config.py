@@ -117,6 +117,12 @@ def test_smc_boundary_cannot_be_tuned(name):
         tconfig.from_dict(_data(tune={"params": ["gains.mu", name]}))
 
 
+@pytest.mark.parametrize("params", [["gains.mu", "kappa", "mu"], ["rbf.kappa", "kappa"]])
+def test_a_parameter_named_twice_is_refused(params):
+    with pytest.raises(ParameterError, match=r"tune: parameter '(gains.mu|rbf.kappa)' is listed twice"):
+        tconfig.from_dict(_data(tune={"params": params}))
+
+
 # -- 10: bounds of tuned RBF centres ------------------------------------------------------------------------
 def test_centre_bounds_must_lie_in_the_rbf_box():
     wide = {"params": ["rbf.centres"], "bounds": {"rbf.centres": [-1.0, 1.5]}}  # box lo_x = -0.5
