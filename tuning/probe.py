@@ -77,20 +77,29 @@ def _main(argv) -> int:
                     help="steps along each coordinate of z, in log-gain units (z = log of the gain for positive "
                          "gains); finite and > 0 (default 0.25 0.5)")
     ap.add_argument("--out", default=None, help="folder for probe.json / probe.md (default: print only)")
+    ap.add_argument("--force", action="store_true", help="replace a probe.json of another probe (config, steps) in --out")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     a = ap.parse_args(argv)
     bad = [s for s in a.steps if not (math.isfinite(s) and 0 < s <= 10)]
     if bad:
         raise ParameterError(f"--steps = {bad[0]:g} is outside the allowed range: z-steps in (0, 10] (log-gain "
                              "units: 10 is a factor e^10 on a gain)")
+    from . import config as tconfig
+
+    cfg = tconfig.load(a.config)
+    config = {"config": a.config, "name": cfg.name, "steps": list(a.steps)}
+    if a.out:  # before the probe runs: a folder that cannot take the files, or another probe's file
+        from jaxforce.io import ensure_writable_dir
+        from jaxforce.rundir import check_same_study
+
+        old = ensure_writable_dir(a.out) / "probe.json"
+        if old.exists() and not a.force:
+            check_same_study(old, lambda doc: doc["manifest"]["config"], config, "landscape probe")
     from jaxforce._xla.flags import apply
 
     apply()
     import jax
 
-    from . import config as tconfig
-
-    cfg = tconfig.load(a.config)
     jax.config.update("jax_enable_x64", cfg.dtype == "float64")
     res = probe(cfg, tuple(a.steps), progress=not a.quiet)
     md = table(res)
@@ -99,8 +108,6 @@ def _main(argv) -> int:
         from jaxforce.io import atomic_write_text, manifest
 
         out = Path(a.out)
-        out.mkdir(parents=True, exist_ok=True)
-        config = {"config": a.config, "name": cfg.name, "steps": list(a.steps)}
         doc = {**res, "manifest": manifest(config, seed=cfg.seed)}
         atomic_write_text(out / "probe.json", json.dumps(doc, indent=2))
         atomic_write_text(out / "probe.md", f"# Landscape probe: {cfg.name}\n\n`python -m tuning.probe --config "

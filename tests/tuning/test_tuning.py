@@ -239,11 +239,18 @@ def test_smoothed_tuner_runs_records_sigma_and_resumes(tuner, tmp_path):
     assert_tree_allclose(done.z, st.z, rtol=0, atol=0)
 
 
-def test_probe_tiny(tmp_path):
+def test_probe_tiny(tmp_path, capsys):
     from tuning import probe
 
     assert probe.main(["--config", TINY, "--steps", "0.5", "--quiet", "--out", str(tmp_path)]) == 0
-    res = json.loads((tmp_path / "probe.json").read_text())
+    before = (tmp_path / "probe.json").read_text()
+    capsys.readouterr()
+    # another probe into the same folder is refused before it runs, and the first one's file stays
+    assert probe.main(["--config", TINY, "--steps", "0.25", "--quiet", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "another study" in err and "--force" in err, err
+    assert (tmp_path / "probe.json").read_text() == before
+    res = json.loads(before)
     assert {r["param"] for r in res["rows"]} == set(GAINS)
     for r in res["rows"]:
         assert set(r["values"]) == {"-0.5", "+0.5"} and all(math.isfinite(v) for v in r["values"].values())
