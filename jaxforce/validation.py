@@ -142,25 +142,44 @@ def _parse_bool(text: str) -> bool:
 
 def field_overrides(items: Iterable[str], cls: type, where: str) -> dict[str, Any]:
     """``["name=value", ...]`` (repeatable ``KEY=VALUE`` CLI flags) -> ``{name: value}`` for the fields of
-    dataclass ``cls`` whose defaults are numbers, strings or booleans (``true``/``false``), each value
-    converted to its default's type.
+    dataclass ``cls`` that hold a number, a string or a boolean (``true``/``false``): those whose default
+    is one, and those annotated ``int | None`` (``float``, ``str``, ``bool`` alike), whose value
+    ``none`` unsets them (``smoothing_start=0.3``, ``smoothing_start=none``). Each value is converted to
+    the field's type.
 
     Range checks are left to ``cls`` itself. Raises :class:`ParameterError` (one line naming ``where``,
     the item and the allowed keys or type) on a malformed item, an unknown key or a value of the wrong type.
     """
-    kinds = {f.name: type(f.default) for f in dataclasses.fields(cls) if type(f.default) in (int, float, str, bool)}
+    kinds = dict(_scalar_fields(cls))
     out: dict[str, Any] = {}
     for item in items:
         key, sep, val = str(item).partition("=")
         key = key.strip()
         if not sep or key not in kinds:
             raise ParameterError(f"{where} {item!r}: expected KEY=VALUE with KEY one of {list(kinds)}")
+        kind, optional = kinds[key]
+        if optional and val.strip().lower() == "none":
+            out[key] = None
+            continue
         try:
-            out[key] = _parse_bool(val) if kinds[key] is bool else kinds[key](val.strip())
+            out[key] = _parse_bool(val) if kind is bool else kind(val.strip())
         except ValueError:
-            what = "bool (true or false)" if kinds[key] is bool else kinds[key].__name__
-            raise ParameterError(f"{where} {key} = {val!r} is not a {what}") from None
+            what = "bool (true or false)" if kind is bool else kind.__name__
+            raise ParameterError(f"{where} {key} = {val!r} is not a {what}" + (" or none" if optional else "")) from None
     return out
+
+
+_SCALARS = {t.__name__: t for t in (int, float, str, bool)}
+
+
+def _scalar_fields(cls: type):
+    """``(name, (type, optional))`` of the scalar fields of dataclass ``cls`` (see :func:`field_overrides`)."""
+    for f in dataclasses.fields(cls):
+        ann = str(f.type).replace(" ", "")
+        if type(f.default) in (int, float, str, bool):
+            yield f.name, (type(f.default), False)
+        elif f.default is None and ann.endswith("|None") and ann.removesuffix("|None") in _SCALARS:
+            yield f.name, (_SCALARS[ann.removesuffix("|None")], True)
 
 
 def guarded(prog: str, body) -> int:

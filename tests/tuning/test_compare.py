@@ -83,6 +83,8 @@ def test_compare_cli_refuses_a_budget_below_one_step_before_compiling(args, word
     (["iterations=3"], ["iterations is set by --budget"]),
     (["guard_scale=0.5"], ["optimizer.guard_scale = 0.5", "allowed: a number in [1, 1000]"]),
     (["resample_noise=maybe"], ["--optimizer resample_noise = 'maybe' is not a bool (true or false)"]),
+    (["smoothing_start=wide"], ["--optimizer smoothing_start = 'wide' is not a float or none"]),
+    (["smoothing_start=-0.1"], ["optimizer.smoothing_start = -0.1"]),
 ])
 def test_compare_cli_refuses_a_bad_optimizer_override_before_compiling(items, words, tmp_path):
     args = [a for it in items for a in ("--optimizer", it)]
@@ -101,3 +103,8 @@ def test_optimizer_override_replaces_only_the_named_fields():
     off = load_problem(PROBLEMS["robust"], optimizer_override(["resample_noise=False"])).optimizer
     assert base.optimizer.resample_noise is True and off.resample_noise is False
     assert dataclasses.replace(off, resample_noise=True) == base.optimizer
+    # a field that is unset by default (float | None) can be set, and unset with none
+    smooth = load_problem(PROBLEMS["paper"], optimizer_override(["smoothing_start=0.3", "smoothing_end=0"])).optimizer
+    assert (smooth.smoothing_start, smooth.smoothing_end) == (0.3, 0.0) and smooth.sigma_start == 0.3
+    unset = optimizer_override(["smoothing_start=none"])(smooth)
+    assert unset.smoothing_start is None and unset.smoothing_end == 0.0
