@@ -219,7 +219,10 @@ def config_from_dict(data: dict, where: str = "config", **overrides: Any) -> Swe
         check_distinct(f"{where}: controllers", data["controllers"])
     if "grid" in data:
         grid = data.pop("grid")
-        if not isinstance(grid, dict) or not grid:
+        if not isinstance(grid, dict):
+            raise ParameterError(f"{where}: grid = {grid!r} must be a table [grid] of axes, e.g. "
+                                 "\"membrane.nu\" = [1.2, 1.9, 8]")
+        if not grid:
             raise ParameterError(f"{where}: [grid] is empty; give at least one axis, e.g. \"membrane.nu\" = [1.2, 1.9, 8]")
         kw["grid"] = tuple(_axis(where, name, spec) for name, spec in grid.items())
     sample = data.pop("sample", None)
@@ -230,7 +233,10 @@ def config_from_dict(data: dict, where: str = "config", **overrides: Any) -> Swe
         kw["sampler"] = sample.pop("method", "random")
         kw["n_samples"] = sample.pop("n", 0)
         ranges = sample.pop("ranges", {})
-        if not isinstance(ranges, dict) or not ranges:
+        if not isinstance(ranges, dict):
+            raise ParameterError(f"{where}: sample.ranges = {ranges!r} must be a table [sample.ranges] of ranges, "
+                                 "e.g. \"membrane.nu\" = [1.2, 1.9]")
+        if not ranges:
             raise ParameterError(f"{where}: [sample.ranges] is empty; give at least one range, e.g. "
                                  "\"membrane.nu\" = [1.2, 1.9]")
         kw["ranges"] = tuple(_range(where, name, spec) for name, spec in ranges.items())

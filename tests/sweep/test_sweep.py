@@ -451,3 +451,15 @@ def test_a_config_naming_a_controller_twice_is_refused(tmp_path):
     cfg.write_text('controllers = ["proposed", "proposed"]\n[grid]\n"membrane.nu" = [1.4, 1.5, 2]\n')
     with pytest.raises(jf.ParameterError, match="controllers = \\['proposed', 'proposed'\\] names 'proposed' more"):
         S.load_config(cfg)
+
+
+@pytest.mark.parametrize("data, words", [
+    ({"grid": 5}, "grid = 5 must be a table [grid] of axes"),  # used to say that [grid] is empty
+    ({"grid": {}}, "[grid] is empty"),
+    ({"sample": {"n": 4, "ranges": 3}}, "sample.ranges = 3 must be a table [sample.ranges]"),
+    ({"sample": {"n": 4, "ranges": {}}}, "[sample.ranges] is empty"),
+])
+def test_a_grid_or_ranges_that_is_not_a_table_is_named_as_such(data, words):
+    with pytest.raises(jf.ParameterError) as e:
+        S.config_from_dict(data, where="c.toml")
+    assert words in str(e.value) and str(e.value).startswith("c.toml: ")
