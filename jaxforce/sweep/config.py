@@ -231,7 +231,10 @@ def config_from_dict(data: dict, where: str = "config", **overrides: Any) -> Swe
             raise ParameterError(f"{where}: [sample] must be a table with method, n and [sample.ranges]")
         sample = dict(sample)
         kw["sampler"] = sample.pop("method", "random")
-        kw["n_samples"] = sample.pop("n", 0)
+        if "n" in sample:  # a TOML value, named as such (the CLI's --lhs / --random N replace it)
+            kw["n_samples"] = count(f"{where}: sample.n", sample.pop("n"))
+        elif overrides.get("n_samples") is None:
+            raise ParameterError(f"{where}: [sample] has no n; give the number of points, e.g. n = 1024")
         ranges = sample.pop("ranges", {})
         if not isinstance(ranges, dict):
             raise ParameterError(f"{where}: sample.ranges = {ranges!r} must be a table [sample.ranges] of ranges, "

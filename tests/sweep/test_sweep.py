@@ -463,3 +463,15 @@ def test_a_grid_or_ranges_that_is_not_a_table_is_named_as_such(data, words):
     with pytest.raises(jf.ParameterError) as e:
         S.config_from_dict(data, where="c.toml")
     assert words in str(e.value) and str(e.value).startswith("c.toml: ")
+
+
+def test_a_bad_sample_count_in_toml_names_the_toml_field():
+    # used to be named --lhs / --random, flags the user never gave
+    with pytest.raises(jf.ParameterError, match=r"^c.toml: sample.n = 0: the number of points must be an integer"):
+        S.config_from_dict({"sample": {"method": "lhs", "n": 0, "ranges": {"membrane.nu": [1.2, 1.9]}}}, where="c.toml")
+    with pytest.raises(jf.ParameterError, match=r"^c.toml: \[sample\] has no n"):
+        S.config_from_dict({"sample": {"ranges": {"membrane.nu": [1.2, 1.9]}}}, where="c.toml")
+    # the CLI's --lhs N supplies a missing n
+    cfg = S.config_from_dict({"sample": {"ranges": {"membrane.nu": [1.2, 1.9]}}}, where="c.toml", n_samples=4,
+                             sampler="lhs")
+    assert (cfg.n_samples, cfg.sampler) == (4, "lhs")
