@@ -70,6 +70,15 @@ NEWTON_STEPS = 8
 """Newton steps on the equilibrium of a linear control law's loop (the contact is the only nonlinearity
 left in the linear world; the iteration converges quadratically from the contact equilibrium)."""
 
+PIN_STEPS = 2
+"""Newton steps over the controller, amplifier and delay-line states alone, with the tool held at rest
+at ``F0``'s indentation, before the :data:`NEWTON_STEPS` over every in-loop state. With the contact
+(the one nonlinearity) fixed the rest of the map is linear, so one step solves it. A law with integral
+action then sits at its equilibrium, and the full steps only polish it. Without this start, the
+first full step from the start-up state could throw the tool off the tissue on soft membranes
+(``nu`` > 1: the contact stiffness is small at small indentation), where the contact force has no
+derivative and Newton stalls (PID+DOB on 4 of 384 box membranes, whose 3 s simulation settles)."""
+
 SETTLED_TOL = 1e-2
 """Relative force error within which the linearisation point counts as the operating point."""
 
@@ -125,10 +134,11 @@ def in_loop(J: Array) -> Array:
     return ~jnp.all(J == eye, axis=-1) & ~jnp.all(J == eye, axis=-2)
 
 
-def _newton_step(f, x: Array, J: Array) -> Array:
+def _newton_step(f, x: Array, J: Array, fixed: Array | None = None) -> Array:
     """One Newton step on the fixed point ``f(x) = x`` over the in-loop states (the others kept):
-    ``x + (I - J)^-1 (f(x) - x)`` with ``J`` the Jacobian of ``f`` at ``x``."""
-    keep = in_loop(J)
+    ``x + (I - J)^-1 (f(x) - x)`` with ``J`` the Jacobian of ``f`` at ``x``. ``fixed``: a mask of
+    states held where they are as well (their equations dropped)."""
+    keep = in_loop(J) if fixed is None else in_loop(J) & ~fixed
     eye = jnp.eye(J.shape[-1], dtype=J.dtype)
     both = keep[:, None] & keep[None, :]
     M = jnp.where(both, eye - J, eye)
@@ -141,9 +151,10 @@ def loop_jacobian(controller, params, world: World, F0: Array, n_settle: int, ne
                   ) -> tuple[Array, Array]:
     """``(J, F_eq)``: the one-step map's Jacobian at its operating point for reference ``F0``, and the force there.
 
-    From rest at the contact equilibrium of ``F0``, ``n_settle`` steps are simulated; then
-    ``newton`` Newton steps solve the fixed point ``carry = step(carry)`` over the in-loop states
-    (:func:`in_loop`), which reaches the equilibrium of a stable and of an unstable loop alike.
+    From rest at the contact equilibrium of ``F0``, ``n_settle`` steps are simulated; then, with the
+    tool put back at rest there, :data:`PIN_STEPS` Newton steps over the other in-loop states and
+    ``newton`` over all of them (:func:`in_loop`) solve the fixed point ``carry = step(carry)``,
+    which reaches the equilibrium of a stable and of an unstable loop alike.
     Derivatives of the fixed point follow the implicit function theorem: the Newton iterates are
     held constant and one last step at the solution, with its matrix held constant too, carries
     ``(I - J)^-1 df/dparams``. ``newton = 0`` linearises at the state the settle reached.
@@ -157,13 +168,18 @@ def loop_jacobian(controller, params, world: World, F0: Array, n_settle: int, ne
     amp0 = contact_force(ps0.x, ps0.v, world.membrane)
     carry0 = (ps0, amp0, controller.init(params), jnp.full((world.delay,), F0 / world.plant.b))
     eq = jax.lax.fori_loop(0, n_settle, lambda _, c: step(c), carry0)
+    if newton:  # the tool back at rest at F0's indentation (the start-up moved it), see PIN_STEPS
+        eq = (ps0, *eq[1:])
     flat, unravel = ravel_pytree(eq)
     f = lambda v: ravel_pytree(step(unravel(v)))[0]
     if newton:
         const = jax.lax.stop_gradient
         step_c = _one_step(controller, jax.tree_util.tree_map(const, params), jax.tree_util.tree_map(const, world), const(F0))
         f_c = lambda v: ravel_pytree(step_c(unravel(v)))[0]
-        x = jax.lax.fori_loop(0, newton, lambda _, v: _newton_step(f_c, v, jax.jacfwd(f_c)(v)), const(flat))
+        zeros = jax.tree_util.tree_map(jnp.zeros_like, eq)  # the mask of the tool's position and velocity:
+        pinned = ravel_pytree((zeros[0]._replace(x=jnp.ones_like(ps0.x), v=jnp.ones_like(ps0.v)), *zeros[1:]))[0] > 0
+        x = jax.lax.fori_loop(0, PIN_STEPS, lambda _, v: _newton_step(f_c, v, jax.jacfwd(f_c)(v), pinned), const(flat))
+        x = jax.lax.fori_loop(0, newton, lambda _, v: _newton_step(f_c, v, jax.jacfwd(f_c)(v)), x)
         x = jax.lax.stop_gradient(x)
         flat = _newton_step(f, x, jax.lax.stop_gradient(jax.jacfwd(f)(x)))
         eq = unravel(flat)

@@ -82,6 +82,23 @@ def test_equilibrium_solve_where_the_settle_loses_contact(name):
                                rtol=1e-9)
 
 
+SOFT = W0.replace(membrane=W0.membrane.replace(lam=1.39e4, gamma=1.5 * 60.6 * 1.39e4, nu=1.38))
+
+
+def test_equilibrium_solve_keeps_contact_on_soft_tissue():
+    """A PID+DOB set (the round-3 box set's gains) on soft, damped tissue at 0.02 N: its loop is stable
+    and 3 s of simulation settle at F0. The Newton solve used to start from the start-up state, where
+    the first step threw the tool off the tissue (F = 0, radius 2: "not certified"); with the tool
+    pinned at F0's indentation for the first steps it finds the same equilibrium and radius."""
+    ctrl = jf.controller("pid_dob")
+    p = ctrl.default_params().replace(kp=16.744, ki=960.63, kd=4.1201e-4, f_q=64.486)
+    r3, F3 = linearise(ctrl, p, SOFT, 0.02, settle=3.0)
+    assert float(F3) == pytest.approx(0.02, rel=1e-9) and float(r3) < 0.99
+    r, F_eq = linearise(ctrl, p, SOFT, 0.02)
+    assert float(F_eq) == pytest.approx(0.02, rel=1e-12)
+    assert float(r) == pytest.approx(float(r3), rel=1e-9)
+
+
 def test_radius_at_the_equilibrium_has_the_implicit_derivative():
     """grad of the Newton-solved radius (gains, and the stiffness, which moves the equilibrium) equals
     central differences, on a stable and on an unstable loop."""
