@@ -77,7 +77,8 @@ at ``F0``'s indentation, before the :data:`NEWTON_STEPS` over every in-loop stat
 action then sits at its equilibrium, and the full steps only polish it. Without this start, the
 first full step from the start-up state could throw the tool off the tissue on soft membranes
 (``nu`` > 1: the contact stiffness is small at small indentation), where the contact force has no
-derivative and Newton stalls (PID+DOB on 4 of 384 box membranes, whose 3 s simulation settles)."""
+derivative and Newton stalls (PID+DOB's box set on 5 of 384 box membranes; where checked, their 3 s
+simulation settles at ``F0``)."""
 
 SETTLED_TOL = 1e-2
 """Relative force error within which the linearisation point counts as the operating point."""
