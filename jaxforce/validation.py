@@ -105,7 +105,7 @@ def check_list(where: str, name: str, value: Any) -> None:
 def repeated(values) -> list:
     """The items that ``values`` holds more than once, each once, in order of their second appearance.
     The one test for a name given twice; :func:`check_distinct` and the callers that word their own
-    message (a sweep axis, a tuned path, a compared method, a certified file) use it."""
+    message (a sweep axis, a compared method, a certified file) use it."""
     seen, twice = set(), []
     for v in values:
         if v in seen and v not in twice:
@@ -169,17 +169,28 @@ def field_overrides(items: Iterable[str], cls: type, where: str) -> dict[str, An
     return out
 
 
-_SCALARS = {t.__name__: t for t in (int, float, str, bool)}
+SCALARS = {t.__name__: t for t in (int, float, str, bool)}
+"""The scalar types a dataclass field of a config may be annotated with, by name."""
+
+
+def scalar_annotation(annotation: Any) -> tuple[type | None, bool]:
+    """``(type, optional)`` of a field annotation: ``float`` -> ``(float, False)``, ``"int | None"`` ->
+    ``(int, True)`` (the text of ``from __future__ import annotations`` or a type); ``(None, optional)``
+    for any other annotation (a tuple, a dict, ``Any``)."""
+    ann = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", str(annotation))
+    ann = ann.replace(" ", "")
+    optional = ann.endswith("|None")
+    return SCALARS.get(ann.removesuffix("|None")), optional
 
 
 def _scalar_fields(cls: type):
     """``(name, (type, optional))`` of the scalar fields of dataclass ``cls`` (see :func:`field_overrides`)."""
     for f in dataclasses.fields(cls):
-        ann = str(f.type).replace(" ", "")
+        kind, optional = scalar_annotation(f.type)
         if type(f.default) in (int, float, str, bool):
             yield f.name, (type(f.default), False)
-        elif f.default is None and ann.endswith("|None") and ann.removesuffix("|None") in _SCALARS:
-            yield f.name, (_SCALARS[ann.removesuffix("|None")], True)
+        elif f.default is None and optional and kind is not None:
+            yield f.name, (kind, True)
 
 
 def guarded(prog: str, body) -> int:

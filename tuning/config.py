@@ -38,7 +38,7 @@ import jaxforce
 from jaxforce import ParameterError
 from jaxforce.analysis.certificate import FORCES
 from jaxforce.io import read_mapping
-from jaxforce.validation import check_list
+from jaxforce.validation import check_list, scalar_annotation
 
 from .reparam import Reparam
 from .shipped import locate
@@ -71,9 +71,9 @@ def _check_fields(obj: Any, where: str, names: dict | None = None) -> None:
         ann = str(f.type).replace(" ", "")
         if ann.startswith("tuple[") and ann.endswith(",...]"):
             for x in v:
-                _check_type(label, x, ann[len("tuple["):-len(",...]")], element=True)
+                _check_type(label, x, *scalar_annotation(ann[len("tuple["):-len(",...]")]), element=True)
         else:
-            _check_type(label, v, ann)
+            _check_type(label, v, *scalar_annotation(ann))
 
 
 # Ranges beyond the type: what the simulator runs (jaxforce.reference: freq <= 1000 Hz; jaxforce.simulate:
@@ -83,17 +83,18 @@ MAX_DURATION = 1e5  # s
 MAX_PLANT_SCALE = 100.0
 MAX_LR = 10.0  # log-gain units per step
 
-_KINDS = {"bool": "true or false", "int": "an integer", "float": "a finite number", "str": "a string"}
+_KINDS = {bool: "true or false", int: "an integer", float: "a finite number", str: "a string"}
 
 
-def _check_type(label: str, v: Any, ann: str, element: bool = False) -> None:
-    kind, optional = ann.removesuffix("|None"), ann.endswith("|None")
-    if kind not in _KINDS or (optional and v is None):
+def _check_type(label: str, v: Any, kind: type | None, optional: bool, element: bool = False) -> None:
+    """``v`` is of scalar type ``kind`` (:func:`jaxforce.validation.scalar_annotation`; ``None``: not
+    checked here), or ``None`` where ``optional``."""
+    if kind is None or (optional and v is None):
         return
-    ok = {"bool": isinstance(v, bool),
-          "int": isinstance(v, int) and not isinstance(v, bool),
-          "float": isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v),
-          "str": isinstance(v, str)}[kind]
+    ok = {bool: isinstance(v, bool),
+          int: isinstance(v, int) and not isinstance(v, bool),
+          float: isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v),
+          str: isinstance(v, str)}[kind]
     if not ok:
         what = f"{label}: {v!r}" if element else f"{label} = {v!r}"
         each = "each element " if element else ""
