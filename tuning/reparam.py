@@ -39,7 +39,6 @@ import numpy as np
 import jaxforce
 from jaxforce import ParameterError
 from jaxforce.paths import get_path, leaf_paths, set_paths
-from jaxforce.validation import repeated
 from jaxforce.paths import resolve_path as _resolve
 
 TRANSFORMS = ("auto", "log", "shifted_log", "identity")
@@ -212,10 +211,10 @@ class Reparam:
             unknown = set(e) - {"name", "transform", "lo", "hi"}
             if unknown or "name" not in e:
                 raise ParameterError(f"tune: parameter entry {e!r} needs 'name' and allows transform, lo, hi")
-            specs.append(make_spec(base, e["name"], e.get("transform", "auto"), e.get("lo"), e.get("hi")))
-            twice = repeated(s.path for s in specs)
-            if twice:
-                raise ParameterError(f"tune: parameter {twice[0]!r} is listed twice")
+            s = make_spec(base, e["name"], e.get("transform", "auto"), e.get("lo"), e.get("hi"))
+            if any(t.path == s.path for t in specs):  # two names of one leaf ("mu", "gains.mu") count too
+                raise ParameterError(f"tune: parameter {s.path!r} is listed twice")
+            specs.append(s)
         return cls(base, tuple(specs))
 
     @property
