@@ -20,6 +20,9 @@ import os
 import sys
 
 
+
+DEFAULT_OUT = "runs/sweep"  # the sweep's output folder when --out is not given
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, help="TOML sweep configuration (see docs/sweeps.md); flags override it")
     p.add_argument("--controllers", default=None, metavar="A,B",
@@ -75,7 +78,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dpi", type=int, default=None, help="resolution of raster plots (default 150)")
     p.add_argument("--json", action="store_true",
                    help="print a machine-readable summary (JSON) on stdout; the human summary goes to stderr")
-    p.add_argument("--out", default="runs/sweep", help="output folder (default runs/sweep)")
+    p.add_argument("--out", default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
     r = p.add_mutually_exclusive_group()
     r.add_argument("--resume", dest="resume", action="store_const", const=True,
                    help="continue the sweep in --out (same config only); an error when there is nothing to resume "
@@ -187,8 +190,8 @@ def run(args: argparse.Namespace) -> int:
     if args.bench:
         from ..sweep import bench as sweep_bench
 
-        out = "runs/sweep_bench" if args.out == "runs/sweep" else args.out  # the benchmark's own default folder
-        return sweep_bench.main((["--quick"] if args.bench_quick else []) + ["--out", out])
+        out = [] if args.out == DEFAULT_OUT else ["--out", args.out]  # unset: the benchmark's own default folder
+        return sweep_bench.main((["--quick"] if args.bench_quick else []) + out)
     if args.host_devices is not None and not 1 <= args.host_devices <= 4096:
         raise ParameterError(f"--host-devices = {args.host_devices} is outside the allowed range [1, 4096]")
     from .._xla.flags import apply, usable_cores

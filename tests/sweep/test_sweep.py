@@ -475,3 +475,13 @@ def test_a_bad_sample_count_in_toml_names_the_toml_field():
     cfg = S.config_from_dict({"sample": {"ranges": {"membrane.nu": [1.2, 1.9]}}}, where="c.toml", n_samples=4,
                              sampler="lhs")
     assert (cfg.n_samples, cfg.sampler) == (4, "lhs")
+
+
+def test_sweep_bench_passes_out_and_otherwise_keeps_the_benchmarks_folder(monkeypatch):
+    from jaxforce.cli.main import main
+    from jaxforce.sweep import bench as sweep_bench
+
+    seen = []
+    monkeypatch.setattr(sweep_bench, "main", lambda argv: seen.append(argv) or 0)
+    assert main(["sweep", "--bench"]) == 0 and main(["sweep", "--bench", "--bench-quick", "--out", "/tmp/b"]) == 0
+    assert seen == [[], ["--quick", "--out", "/tmp/b"]]  # [] : sweep_bench's own default, runs/sweep_bench
