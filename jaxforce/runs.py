@@ -195,6 +195,7 @@ METRIC_ROWS = (
     ("MAE", "mae", "N", 1.0),
     ("MaxAE", "maxae", "N", 1.0),
     ("MaxAE", "maxae_pct", "% of 0.2 N", 1.0),
+    ("MaxAE at t", "maxae_t", "s", 1.0),
     ("sum|u_NN| (first {window:g} s)", "effort_nn", "V", 1.0),
     ("sum|u_s| (first {window:g} s)", "effort_s", "V", 1.0),
     ("RBFNN share of u_n", "nn_share", "%", 100.0),
@@ -204,7 +205,7 @@ METRIC_ROWS = (
 window, ``SimOptions.effort_window`` or the run's duration if shorter). The Theorem 1 row is left out
 for a controller without the adaptive SMC."""
 
-METRIC_UNITS = {"rmse": "N", "mae": "N", "maxae": "N", "maxae_pct": "%", "effort_nn": "V", "effort_s": "V",
+METRIC_UNITS = {"rmse": "N", "mae": "N", "maxae": "N", "maxae_pct": "%", "maxae_t": "s", "effort_nn": "V", "effort_s": "V",
                 "nn_share": "-", "tv_u": "V", "max_F": "N", "thm1_fraction": "-", "v_decrease_fraction": "-",
                 "e_trend": "1/s"}
 

@@ -124,6 +124,7 @@ class Accumulators(NamedTuple):
     sum_e2: Array  # N^2
     sum_abs_e: Array  # N
     max_abs_e: Array  # N
+    t_max_e: Array  # s, time of the first step where |e| reached max_abs_e (0 when e stays 0)
     max_F: Array  # N
     n_effort: Array  # steps inside the effort window
     effort_nn: Array  # sum |u_NN| over the effort window, V
@@ -241,6 +242,7 @@ def _init_acc(z: Array) -> Accumulators:
 SUM_FIELDS = ("sum_e2", "sum_abs_e", "n_effort", "effort_nn", "effort_s", "tv_u", "thm_cond", "thm_pairs",
               "thm_decr", "sum_t", "sum_t2", "sum_en", "sum_ten")
 MAX_FIELDS = ("max_abs_e", "max_F")
+ARGMAX_FIELDS = {"t_max_e": "max_abs_e"}  # field: the maximum whose step it records (reset with it)
 
 
 def restart_sums(state: LoopState) -> LoopState:
@@ -251,7 +253,7 @@ def restart_sums(state: LoopState) -> LoopState:
     are kept. :func:`merge_segments` recombines the segments' accumulators.
     """
     acc = state.acc
-    zero = {f: jnp.zeros_like(getattr(acc, f)) for f in SUM_FIELDS + MAX_FIELDS}
+    zero = {f: jnp.zeros_like(getattr(acc, f)) for f in SUM_FIELDS + MAX_FIELDS + tuple(ARGMAX_FIELDS)}
     return state._replace(acc=acc._replace(**zero))
 
 
@@ -263,12 +265,16 @@ def merge_segments(starts: LoopState, ends: Accumulators) -> Accumulators:
       ends: each segment's final accumulators (``SimResult.acc``), leaves ``(n_segments,)``.
 
     Returns:
-      Sums added over segments, maxima the max of the segments' maxima, ``n`` the sum of each segment's
-      steps counted; the carried memories and the status detectors those of the last segment. Equals
-      the accumulators of one run over the same steps to rounding (the sums' order differs).
+      Sums added over segments, maxima the max of the segments' maxima (the time of the maximum error
+      that of the first segment reaching it), ``n`` the sum of each segment's steps counted; the carried
+      memories and the status detectors those of the last segment. Equals the accumulators of one run
+      over the same steps to rounding (the sums' order differs).
     """
     out = {f: jnp.sum(getattr(ends, f), axis=0) for f in SUM_FIELDS}
     out.update({f: jnp.max(getattr(ends, f), axis=0) for f in MAX_FIELDS})
+    for f, of in ARGMAX_FIELDS.items():
+        first = jnp.argmax(getattr(ends, of), axis=0)  # the first segment holding the maximum
+        out[f] = jnp.take_along_axis(getattr(ends, f), first[None], axis=0)[0]
     out["n"] = jnp.sum(ends.n - starts.acc.n, axis=0)
     last = jax.tree_util.tree_map(lambda a: a[-1], ends)
     return last._replace(**out)
@@ -286,6 +292,7 @@ def _update_acc(acc: Accumulators, live: Array, k, t, e, F, F_d, u, u_app, aux, 
         sum_e2=acc.sum_e2 + f * e * e,
         sum_abs_e=acc.sum_abs_e + f * jnp.abs(e),
         max_abs_e=jnp.where(live, jnp.maximum(acc.max_abs_e, jnp.abs(e)), acc.max_abs_e),
+        t_max_e=jnp.where(live & (jnp.abs(e) > acc.max_abs_e), t, acc.t_max_e),
         max_F=jnp.where(live, jnp.maximum(acc.max_F, F), acc.max_F),
         n_effort=acc.n_effort + in_win,
         effort_nn=acc.effort_nn + in_win * jnp.abs(aux.u_NN),

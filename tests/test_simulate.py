@@ -368,6 +368,18 @@ def test_run_continues_from_a_saved_loop_state(delay):
     assert_tree_allclose(last, (full.status, full.final._replace(acc=None)), rtol=1e-11, atol=1e-14)
 
 
+def test_merged_segments_keep_the_time_of_the_first_largest_error():
+    from jaxforce.simulate import initial_state, merge_segments
+
+    acc = initial_state(CTRL, P0, W0).acc
+    ends = jax.tree_util.tree_map(lambda a: jnp.stack([a] * 4), acc)._replace(
+        max_abs_e=jnp.array([1.0, 3.0, 3.0, 2.0]), t_max_e=jnp.array([0.1, 0.2, 0.3, 0.4]))
+    starts = initial_state(CTRL, P0, W0)
+    starts = jax.tree_util.tree_map(lambda a: jnp.stack([a] * 4), starts)
+    merged = merge_segments(starts, ends)
+    assert float(merged.max_abs_e) == 3.0 and float(merged.t_max_e) == 0.2
+
+
 def test_loop_state_errors():
     a = _sim(n=100, horizon=200)
     with pytest.raises(jf.ParameterError, match="runs past horizon"):

@@ -28,6 +28,8 @@ class Metrics(NamedTuple):
       mae: mean absolute force error, N.
       maxae: maximum absolute force error, N.
       maxae_pct: ``maxae`` as % of 0.2 N.
+      maxae_t: time of ``maxae``, s (the first step where ``|e|`` reached it; 0 when ``e`` stays 0): where
+        in the reference's period a run fails.
       effort_nn: ``sum |u_NN|`` over the effort window, V.
       effort_s: ``sum |u_s|`` over the effort window, V.
       nn_share: ``effort_nn / (effort_nn + effort_s)`` (NaN-free: 0 when both are 0).
@@ -43,6 +45,7 @@ class Metrics(NamedTuple):
     mae: Array
     maxae: Array
     maxae_pct: Array
+    maxae_t: Array
     effort_nn: Array
     effort_s: Array
     nn_share: Array
@@ -78,6 +81,7 @@ def from_accumulators(acc: Accumulators) -> Metrics:
         mae=_safe_div(acc.sum_abs_e, n),
         maxae=acc.max_abs_e,
         maxae_pct=100.0 * acc.max_abs_e / PAPER_PEAK,
+        maxae_t=acc.t_max_e,
         effort_nn=acc.effort_nn,
         effort_s=acc.effort_s,
         nn_share=_safe_div(acc.effort_nn, tot),

@@ -20,13 +20,13 @@ from .design import Axis, Range, check_user_linspace, count, number
 from .targets import canonical
 
 METRIC_FIELDS = (
-    "rmse", "mae", "maxae", "maxae_pct", "effort_nn", "effort_s", "nn_share",
+    "rmse", "mae", "maxae", "maxae_pct", "maxae_t", "effort_nn", "effort_s", "nn_share",
     "tv_u", "max_F", "thm1_fraction", "v_decrease_fraction", "e_trend",
 )
 PASS_METRICS = ("rmse", "mae", "maxae", "maxae_pct", "effort_nn", "effort_s", "tv_u", "max_F")
 """Metrics a pass criterion ``metric <= threshold`` can use: those where lower is better (not the
 fractions ``thm1_fraction`` and ``v_decrease_fraction``, where higher is better, nor the shares and
-trends, which have no better side); every metric of :data:`METRIC_FIELDS` can be plotted."""
+trends, which have no better side, nor ``maxae_t``, a time); every metric of :data:`METRIC_FIELDS` can be plotted."""
 PLOT_FORMATS = ("png", "pdf", "svg")
 
 # (field, lo, hi, lo_open) of the numeric fields; None: no check beyond "a finite number".

@@ -38,6 +38,7 @@ SWEEP_LABELS: dict[str, Label] = {
     "mae": Label("MAE", "mN", _MN),
     "maxae": Label("MaxAE", "mN", _MN),
     "maxae_pct": Label("MaxAE", "% of 0.2 N"),  # of the paper's peak, whatever the run's (docs/model.md 7.1)
+    "maxae_t": Label("t at MaxAE", "s"),
     "max_F": Label("max F", "mN", _MN),
     "tv_u": Label("TV(u)", "V"),
     "effort_nn": Label("Σ|u_NN|", "V"),

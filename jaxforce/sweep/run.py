@@ -131,10 +131,11 @@ def chunk_path(out: Path, name: str, start: int, stop: int) -> Path:
 
 
 def load_chunk(path: Path, fp: str, n: int) -> dict[str, np.ndarray] | None:
-    """A chunk file's results if its fingerprint and length match, else ``None`` (torn or foreign: recompute)."""
+    """A chunk file's results if its fingerprint and length match and it holds every metric of
+    :data:`METRIC_FIELDS`, else ``None`` (torn, foreign, or written before a metric existed: recompute)."""
     try:
         with np.load(path, allow_pickle=False) as z:
-            if str(z["fingerprint"]) != fp or len(z["status_code"]) != n:
+            if str(z["fingerprint"]) != fp or len(z["status_code"]) != n or not set(METRIC_FIELDS) <= set(z.files):
                 return None
             return {k: z[k] for k in z.files if k != "fingerprint"}
     except Exception:

@@ -21,5 +21,7 @@ def test_maxae_percent_and_trajectory_stats_agree():
     np.testing.assert_allclose([st["rmse"], st["mae"], st["maxae"]], [m.rmse, m.mae, m.maxae], rtol=1e-10)
     late = error_stats(r.traj, t_from=1.0)
     assert late["maxae"] <= st["maxae"]
+    e = np.abs(np.asarray(r.traj.F_d) - np.asarray(r.traj.F))
+    assert float(m.maxae_t) == float(r.traj.t[np.argmax(e)]) > 0.0  # when the run's worst error happened
     d = jf.metrics_dict(m)
     assert set(d) == set(jf.Metrics._fields) and isinstance(d["rmse"], float)

@@ -122,6 +122,13 @@ def test_resume_skips_finished_chunks(tmp_path, table_chunk3):
     _assert_tables_equal(r2.table, table_chunk3)
     r3 = S.run_sweep(cfg, tmp_path, progress=False)
     assert (r3.n_computed, r3.n_reused) == (0, 3)
+    # A chunk written before a metric existed (here: without maxae_t) is recomputed, not read with a gap.
+    with np.load(chunks[0]) as z:
+        old = {k: z[k] for k in z.files if k != "maxae_t"}
+    np.savez(chunks[0], **old)
+    r3b = S.run_sweep(cfg, tmp_path, progress=False)
+    assert (r3b.n_computed, r3b.n_reused) == (1, 2)
+    _assert_tables_equal(r3b.table, table_chunk3)
     # A different sweep in the same folder does not reuse these chunks.
     r4 = S.run_sweep(_config(3, seed=1), tmp_path, progress=False, write_outputs=False)
     assert r4.n_reused == 0
