@@ -175,6 +175,18 @@ def test_box_evaluate_counts_every_run_once():
     sm = jaxforce.summarize_sweep(ev["table"], "maxae", box.PASS_THRESHOLD)["pid_dob"]
     assert r["n_pass"] == sm["n_pass"] and r["pass_rate"] == pytest.approx(sm["pass_rate"])
     assert ev["command"].startswith("jaxforce sweep --lhs 2 --range membrane.lam=5000:100000:log")
+    assert sum(r["failures_by_phase"].values()) == 2 - r["n_pass"]
+
+
+def test_failures_by_phase_bins_the_time_of_maxae_by_quarter_period():
+    # 0.5 Hz: troughs at t = 0, 2, 4 s, peaks at 1, 3 s; the fourth run passes and is not counted
+    t = np.array([0.1, 2.3, 0.9, 2.8, 1.2, 3.9, 1.0])
+    table = {"controller": np.array(["pid_dob"] * 7), "maxae": np.array([0.03] * 3 + [0.01] + [0.03] * 3),
+             "maxae_t": t, "status": np.array(["ok"] * 7), "hurwitz": np.ones(7)}
+    assert box.pass_mask(table, "pid_dob").tolist() == [False] * 3 + [True] + [False] * 3
+    assert box.by_phase(table, "pid_dob", 0.5) == {"after a trough": 2, "before a peak": 1, "after a peak": 2,
+                                                   "before a trough": 1}
+    assert sum(box.by_phase(table, "pid_dob", 1.0).values()) == 6
 
 
 def test_box_summary_pass_rates_have_the_shape_the_fair_comparison_reads(tmp_path):

@@ -141,6 +141,20 @@ def by_band(table: dict[str, np.ndarray], controller: str, edges: Sequence[float
     return rows
 
 
+PHASES = ("after a trough", "before a peak", "after a peak", "before a trough")
+"""Quarters of the sinusoid's period ``[0, 1/4), [1/4, 1/2), [1/2, 3/4), [3/4, 1)`` from a trough
+(``F_d = F_pre`` at ``t = 0, 1/f, ...``; the peak at half the period): where a failing run's MaxAE falls."""
+
+
+def by_phase(table: dict[str, np.ndarray], controller: str, freq: float) -> dict[str, int]:
+    """Failing runs of ``controller`` (not :func:`pass_mask`) per quarter of the reference's period in
+    which their MaxAE happened (the sweep's ``maxae_t``, s; :data:`PHASES`)."""
+    sel = np.asarray(table["controller"]) == controller
+    t = np.asarray(table["maxae_t"], dtype=float)[sel][~pass_mask(table, controller)]
+    quarter = np.floor(4.0 * np.mod(freq * t, 1.0)).astype(int).clip(0, 3)
+    return {name: int(np.sum(quarter == i)) for i, name in enumerate(PHASES)}
+
+
 def evaluate(sample: BoxSample, params_files: dict[str, str], controllers: Sequence[str] | None = None, *,
              out_dir=None, progress: bool = False) -> dict:
     """Pass rate, status classes and MaxAE quantiles of each controller on ``sample``.
@@ -153,7 +167,9 @@ def evaluate(sample: BoxSample, params_files: dict[str, str], controllers: Seque
       out_dir: the sweep's output folder (chunks, points table, heatmap); ``None``: memory only.
 
     Returns:
-      ``{"command", "n_points", "throughput_sims_per_s", "controllers": {name: {...}}, "table"}``.
+      ``{"command", "n_points", "throughput_sims_per_s", "controllers": {name: {...}}, "table"}``; per
+      controller its pass rate, status classes, MaxAE quantiles, pass rate per ``a_hc`` band
+      (:func:`by_band`) and failing runs per quarter of the period (:func:`by_phase`).
     """
     ctrls = list(controllers or params_files)
     cfg = sweep_config(sample, ctrls, params_files)
@@ -168,7 +184,7 @@ def evaluate(sample: BoxSample, params_files: dict[str, str], controllers: Seque
                   "status": status_counts(res.table, c),
                   "maxae_mN_quantiles_of_ok": {q: float(np.nanpercentile(m, p) * 1e3) if np.isfinite(m).any() else math.nan
                                                for q, p in (("p50", 50), ("p90", 90), ("max", 100))},
-                  "by_a_hc": by_band(res.table, c)}
+                  "by_a_hc": by_band(res.table, c), "failures_by_phase": by_phase(res.table, c, sample.freq)}
     return {"command": sample.command(ctrls, params_files), "n_points": sample.n,
             "throughput_sims_per_s": res.throughput, "controllers": out, "table": res.table,
             "sweep_config": cfg.as_dict()}
