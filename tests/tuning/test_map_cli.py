@@ -103,8 +103,9 @@ def test_map_checks_out_before_computing(where, tmp_path, monkeypatch, capsys):
     assert (tmp_path / "file").read_text() == "not a folder"
 
 
-def test_the_shipped_map_folder_takes_its_own_study_only(tmp_path, monkeypatch, capsys):
-    """The shipped map.json was written before map folders had a run.json: its own command still reruns."""
+def test_a_map_json_without_run_json_takes_its_own_study_only(tmp_path, monkeypatch, capsys):
+    """A map.json alone, as versions before map folders had a run.json wrote it (here the shipped map's):
+    its own command still reruns, another is refused."""
     never(monkeypatch)
     out = tmp_path / "map"
     out.mkdir()

@@ -235,7 +235,7 @@ def open_folder(out_dir: str | Path, config: dict, *, force: bool = False) -> "M
 
     A folder of the same study (``config``, :func:`study`) continues: the parts an interrupted run
     finished are reused. Another study's folder is refused unless ``force``; a ``map.json`` without
-    ``run.json`` (written by an older version, such as the shipped map) counts as its own study's.
+    ``run.json`` (written by an older version) counts as its own study's.
     """
     from jaxforce import rundir
 
