@@ -205,9 +205,9 @@ METRIC_ROWS = (
 window, ``SimOptions.effort_window`` or the run's duration if shorter). The Theorem 1 row is left out
 for a controller without the adaptive SMC."""
 
-METRIC_UNITS = {"rmse": "N", "mae": "N", "maxae": "N", "maxae_pct": "%", "maxae_t": "s", "effort_nn": "V", "effort_s": "V",
-                "nn_share": "-", "tv_u": "V", "max_F": "N", "thm1_fraction": "-", "v_decrease_fraction": "-",
-                "e_trend": "1/s"}
+METRIC_UNITS = {"rmse": "N", "mae": "N", "maxae": "N", "maxae_pct": "%", "maxae_t": "s", "effort_nn": "V",
+                "effort_s": "V", "nn_share": "-", "tv_u": "V", "max_F": "N", "thm1_fraction": "-",
+                "v_decrease_fraction": "-", "e_trend": "1/s"}
 
 
 def summary(out: RunOutput) -> dict:

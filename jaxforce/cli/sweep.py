@@ -19,9 +19,8 @@ import math
 import os
 import sys
 
-
-
 DEFAULT_OUT = "runs/sweep"  # the sweep's output folder when --out is not given
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, help="TOML sweep configuration (see docs/sweeps.md); flags override it")

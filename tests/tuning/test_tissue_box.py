@@ -260,7 +260,9 @@ def test_a_preloaded_box_sample_runs_the_offset_and_is_not_judged_against_the_ta
     from tuning.tissue.summary import to_markdown
 
     r = {"controllers": {"pid_dob": {"pass_rate": 1.0, "maxae_mN_quantiles_of_ok": {"p50": 1.0, "p90": 2.0},
-                                     "status": {}}}, "command": pre.command(["pid_dob"], {})}
+                                     "status": {}, "n_points": 2, "n_pass": 2,
+                                     "failures_by_phase": dict.fromkeys(box.PHASES, 0)}},
+         "command": pre.command(["pid_dob"], {})}
     s = {"criterion": "c", "sample": dataclasses.asdict(pre), "results": {"0.5Hz": {"robust": r, "cmaes": r}}}
     md = to_markdown(s)
     assert "preload 2.5 mN" in md and "--offset 0.0025" in md

@@ -120,6 +120,15 @@ def oracle_ratio(map_dir: Path) -> dict | None:
     return out or None
 
 
+def _rows(sets: dict):
+    """``(controller, set name, result)`` of one frequency's sets, by controller, then set; a ``--params``
+    set covers its own controllers only."""
+    for c in sets["robust"]["controllers"]:
+        for set_name, ev in sets.items():
+            if c in ev["controllers"]:
+                yield c, set_name, ev["controllers"][c]
+
+
 def to_markdown(s: dict, argv: Sequence[str] = (), oracle: dict | None = None) -> str:
     from jaxforce.simulate import STATUS_NAMES
 
@@ -138,26 +147,18 @@ def to_markdown(s: dict, argv: Sequence[str] = (), oracle: dict | None = None) -
     for key, sets in s["results"].items():
         lines += [f"## {key}", "", "| controller | set | pass rate | MaxAE p50 / p90 [mN] | "
                   + " | ".join(names) + " |", "|---|---|---|---|" + "---|" * len(names)]
-        for c in sets["robust"]["controllers"]:
-            for set_name in sets:
-                if c not in sets[set_name]["controllers"]:  # a --params set covers its own controllers only
-                    continue
-                r = sets[set_name]["controllers"][c]
-                q = r["maxae_mN_quantiles_of_ok"]
-                lines.append(f"| {c} | {set_name} | {100 * r['pass_rate']:.1f} % | {q['p50']:.1f} / {q['p90']:.1f} | "
-                             + " | ".join(str(r["status"].get(n, 0)) for n in names) + " |")
+        for c, set_name, r in _rows(sets):
+            q = r["maxae_mN_quantiles_of_ok"]
+            lines.append(f"| {c} | {set_name} | {100 * r['pass_rate']:.1f} % | {q['p50']:.1f} / {q['p90']:.1f} | "
+                         + " | ".join(str(r["status"].get(n, 0)) for n in names) + " |")
         lines += ["", "Failing runs by where in the reference's period their MaxAE falls (quarters from a trough, "
                   "`F_d = F_pre`; the peak at half the period):", "",
                   "| controller | set | failing runs | " + " | ".join(boxmod.PHASES) + " |",
                   "|---|---|---|" + "---|" * len(boxmod.PHASES)]
-        for c in sets["robust"]["controllers"]:
-            for set_name in sets:
-                r = sets[set_name]["controllers"].get(c)
-                if r is None or "failures_by_phase" not in r:  # a summary written before the field existed
-                    continue
-                ph = r["failures_by_phase"]
-                lines.append(f"| {c} | {set_name} | {r['n_points'] - r['n_pass']} | "
-                             + " | ".join(str(ph[n]) for n in boxmod.PHASES) + " |")
+        for c, set_name, r in _rows(sets):
+            ph = r["failures_by_phase"]
+            lines.append(f"| {c} | {set_name} | {r['n_points'] - r['n_pass']} | "
+                         + " | ".join(str(ph[n]) for n in boxmod.PHASES) + " |")
         lines += [""] + [f"- {n}: `{sets[n]['command']}`" for n in sets] + [""]
     lines += ["## Targets", ""]
     hz = s["results"].get("0.5Hz")
