@@ -274,12 +274,17 @@ def test_a_preloaded_box_sample_runs_the_offset_and_is_not_judged_against_the_ta
 def test_box_cli_with_a_preload_leaves_the_headline_summary_alone(tmp_path):
     # Without --out a preloaded run writes runs/box-preload (relative to the working directory), never the
     # headline folder tuning/results/tissue_box that the README and the fair comparison read.
+    import os
     import subprocess
     import sys
+    from pathlib import Path
 
+    # this checkout's packages, whichever checkout (if any) the environment has installed
+    root = str(Path(__file__).resolve().parents[2])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))}
     run = subprocess.run([sys.executable, "-m", "tuning.tissue.box_cli", "--n", "2", "--duration", "0.05", "--freq",
                           "0.5", "--controller", "pid_dob", "--preload", "0.0025", "--quiet"],
-                         cwd=tmp_path, capture_output=True, text=True, timeout=600)
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr
     assert "preload 2.5 mN" in (tmp_path / "runs" / "box-preload" / "summary.md").read_text()
     assert not (tmp_path / "tuning").exists()
