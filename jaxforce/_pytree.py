@@ -48,6 +48,21 @@ def pytree(cls: type[T]) -> type[T]:
     return cls
 
 
+def strong_floats(tree: Any) -> Any:
+    """``tree`` with its Python-float leaves made arrays of the default float dtype (other leaves as they are).
+
+    ``jit`` traces a Python float as a *weakly typed* scalar and an array as a strongly typed one:
+    two signatures, so parameters read from a file or a preset (floats) and the same parameters
+    computed by a tuner (arrays) would each compile a program. Called at a compiled function's
+    boundary, this gives both one signature. Values and the program's arithmetic are unchanged: the
+    float is the default float dtype either way (float64 with ``jax_enable_x64``, else float32).
+    """
+    import jax.numpy as jnp
+
+    dtype = jnp.result_type(float)
+    return jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype=dtype) if type(v) is float else v, tree)
+
+
 def static_field(default: Any = dataclasses.MISSING, **kw: Any) -> Any:
     """A dataclass field that is structure (static under ``jit``), not data."""
     return dataclasses.field(default=default, metadata={"static": True}, **kw)

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxforce
+from jaxforce._pytree import strong_floats
 
 from .objective import Objective, PerScenario, Scenarios, distinct_worlds
 
@@ -88,10 +89,12 @@ _CACHE: dict = {}
 
 
 def _jitted(objective: Objective, method: str):
-    """``jax.jit`` of ``objective.<method>``, compiled once per objective (kept alive beside it)."""
+    """``jax.jit`` of ``objective.<method>(params, sc)``, compiled once per objective (kept alive beside it)
+    for every point: a start read from a file (Python floats) and a tuned one (arrays) alike."""
     key = (method, id(objective))
     if key not in _CACHE:
-        _CACHE[key] = (objective, jax.jit(getattr(objective, method)))
+        fn = jax.jit(getattr(objective, method))
+        _CACHE[key] = (objective, lambda params, sc: fn(strong_floats(params), sc))
     return _CACHE[key][1]
 
 

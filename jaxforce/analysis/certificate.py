@@ -47,6 +47,7 @@ import jax.numpy as jnp
 from jax import Array
 from jax.flatten_util import ravel_pytree
 
+from .._pytree import strong_floats
 from ..controllers.base import RefSample
 from ..controllers.compose import LearningParams, compose
 from ..controllers.feedback import Feedback
@@ -278,7 +279,7 @@ def linearise(controller, params, world: World, F0, settle: float | None = None)
     else:
         check_range("loop_radius", "settle", settle, 0.0, 1e4)
         newton = 0
-    J, F_eq = loop_jacobian(controller, params, w, F0, int(round(settle / w.Ts)), newton)
+    J, F_eq = loop_jacobian(controller, strong_floats(params), w, F0, int(round(settle / w.Ts)), newton)
     rho = spectral_radius(deflate(J))
     off = jnp.where(jnp.isfinite(F_eq), jnp.abs(F_eq / F0 - 1.0), jnp.inf)
     return jnp.where(settled(F_eq, F0), rho, jnp.maximum(rho, 1.0 + off)), F_eq

@@ -118,3 +118,26 @@ def test_radius_at_the_equilibrium_has_the_implicit_derivative():
             fd = float((fj(plus, world) - fj(minus, world)) / (2 * h))
             assert np.isfinite(float(g[i])) and float(g[i]) != 0.0
             assert float(g[i]) == pytest.approx(fd, rel=1e-5), (i, float(g[i]), fd)
+
+
+def test_floats_and_arrays_of_the_same_params_share_one_compiled_loop():
+    # A start read from a file or preset holds Python floats (traced weakly typed); a tuned point holds
+    # arrays where it was tuned. Certifying both used to trace and compile the loop twice (~10 s per
+    # set and point in `jaxforce tune`).
+    from jaxforce._pytree import strong_floats
+
+    conv = strong_floats(P0)
+    assert any(type(v) is float for v in jax.tree_util.tree_leaves(P0))
+    assert not any(isinstance(v, float) or getattr(v, "weak_type", False) for v in jax.tree_util.tree_leaves(conv))
+    assert jax.tree_util.tree_all(jax.tree_util.tree_map(lambda a, b: bool(np.all(np.asarray(a) == b)), conv, P0))
+    tuned = P0.replace(gains=jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype=jnp.float64), P0.gains))
+    w = W0.replace(membrane=W0.membrane.replace(lam=W0.membrane.lam * 1.2345))  # a loop no other test compiled
+    traces = []
+    count = lambda event, secs, **kw: traces.append(event) if event == "/jax/core/compile/jaxpr_trace_duration" else None
+    r_floats = float(loop_radius(CTRL, P0, w, 0.1))
+    jax.monitoring.register_event_duration_secs_listener(count)
+    try:
+        r_tuned = float(loop_radius(CTRL, tuned, w, 0.1))
+    finally:
+        jax.monitoring.unregister_event_duration_listener(count)
+    assert r_tuned == r_floats and traces == []
