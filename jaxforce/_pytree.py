@@ -54,8 +54,10 @@ def strong_floats(tree: Any) -> Any:
     ``jit`` traces a Python float as a *weakly typed* scalar and an array as a strongly typed one:
     two signatures, so parameters read from a file or a preset (floats) and the same parameters
     computed by a tuner (arrays) would each compile a program. Called at a compiled function's
-    boundary, this gives both one signature. Values and the program's arithmetic are unchanged: the
-    float is the default float dtype either way (float64 with ``jax_enable_x64``, else float32).
+    boundary, this gives both one signature. The values do not change, and neither does the
+    arithmetic where the other operands have the default float dtype (float64 with
+    ``jax_enable_x64``, else float32), as everywhere in a jaxforce run: only beside an array of a
+    narrower float dtype would a weak float have been computed in that dtype instead.
     """
     import jax.numpy as jnp
 
