@@ -64,8 +64,8 @@ def test_barrier_adds_its_value_and_exact_gradient(tiny):
         assert (np.any(np.asarray(v) != 0) if k.startswith("gains.") else np.all(np.asarray(v) == 0)), k
     # ... gives what the objective that linearises every scenario adds to the loss and, in forward mode
     # (the tuner's for a few gains; reverse mode equals it: test_tuning.py), to its gradient
-    l1, _, g1 = on.loss_and_grad(z, s.train, b, 0.0, forward=True)
-    l0, _, g0 = off.loss_and_grad(z, s.train, b, 0.0, forward=True)
+    l1, _, g1 = jax.jit(lambda z_: on.loss_and_grad(z_, s.train, b, 0.0, forward=True))(z)
+    l0, _, g0 = jax.jit(lambda z_: off.loss_and_grad(z_, s.train, b, 0.0, forward=True))(z)
     np.testing.assert_allclose(l1 - l0, val, rtol=1e-10)
     for k in z:
         np.testing.assert_allclose(np.asarray(g1[k]) - np.asarray(g0[k]), np.asarray(grad[k]), rtol=1e-7, atol=1e-12)
