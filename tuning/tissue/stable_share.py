@@ -13,6 +13,7 @@ Writes ``DIR/stable_share.json`` (with the manifest of the run) and prints one l
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -39,14 +40,30 @@ def radii_on(controller: str, params_file: str, lam, gamma, nu, forces=FORCES) -
 
     import jaxforce as jf
 
+    from jaxforce._pytree import strong_floats
+
     ctrl = jf.controller(controller)
     params = ctrl.default_params() if params_file == "default" else jf.load_params(params_file, controller)[1]
     lam, gamma, nu = (jnp.asarray(a, dtype=jnp.result_type(float)) for a in (lam, gamma, nu))
     w0 = jf.world("default")
     worlds = jax.vmap(lambda l, g, v: w0.replace(membrane=w0.membrane.replace(lam=l, gamma=g, nu=v)))(lam, gamma, nu)
-    F = jnp.asarray(forces)
-    one = lambda w: jnp.max(jax.vmap(lambda F0: jf.loop_radius(ctrl, params, w, F0))(F))
-    return np.asarray(jax.jit(jax.vmap(one))(worlds))
+    return np.asarray(_worst_radii()(ctrl, strong_floats(params), worlds, jnp.asarray(forces, dtype=lam.dtype)))
+
+
+@functools.cache
+def _worst_radii():
+    """``jax.jit`` of ``(controller, params, worlds, forces) -> (n,)`` worst radii: the parameters are an
+    argument, not a constant, so every set of one controller runs the same compiled program."""
+    import jax
+    import jax.numpy as jnp
+
+    import jaxforce as jf
+
+    def worst(ctrl, params, worlds, F):
+        one = lambda w: jnp.max(jax.vmap(lambda F0: jf.loop_radius(ctrl, params, w, F0))(F))
+        return jax.vmap(one)(worlds)
+
+    return jax.jit(worst, static_argnums=0)
 
 
 def main(argv=None) -> int:
