@@ -13,11 +13,15 @@ Writes ``DIR/stable_share.json`` (with the manifest of the run) and prints one l
 
 from __future__ import annotations
 
-import functools
+from functools import partial
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
+import jaxforce as jf
+from jaxforce._pytree import strong_floats
 from jaxforce.controllers import controller
 from jaxforce.io import read_params_file
 from jaxforce.validation import ParameterError
@@ -35,35 +39,20 @@ def radii(controller: str, params_file: str, n: int, seed: int, forces=FORCES) -
 def radii_on(controller: str, params_file: str, lam, gamma, nu, forces=FORCES) -> np.ndarray:
     """Worst radius over ``forces`` on each membrane ``(lam N/m^nu, gamma N s/m^(nu+1), nu)`` (arrays ``(n,)``),
     default world; ``params_file`` ``"default"``: the shipped defaults."""
-    import jax
-    import jax.numpy as jnp
-
-    import jaxforce as jf
-
-    from jaxforce._pytree import strong_floats
-
     ctrl = jf.controller(controller)
     params = ctrl.default_params() if params_file == "default" else jf.load_params(params_file, controller)[1]
     lam, gamma, nu = (jnp.asarray(a, dtype=jnp.result_type(float)) for a in (lam, gamma, nu))
     w0 = jf.world("default")
     worlds = jax.vmap(lambda l, g, v: w0.replace(membrane=w0.membrane.replace(lam=l, gamma=g, nu=v)))(lam, gamma, nu)
-    return np.asarray(_worst_radii()(ctrl, strong_floats(params), worlds, jnp.asarray(forces, dtype=lam.dtype)))
+    return np.asarray(_worst_radii(ctrl, strong_floats(params), worlds, jnp.asarray(forces, dtype=lam.dtype)))
 
 
-@functools.cache
-def _worst_radii():
-    """``jax.jit`` of ``(controller, params, worlds, forces) -> (n,)`` worst radii: the parameters are an
-    argument, not a constant, so every set of one controller runs the same compiled program."""
-    import jax
-    import jax.numpy as jnp
-
-    import jaxforce as jf
-
-    def worst(ctrl, params, worlds, F):
-        one = lambda w: jnp.max(jax.vmap(lambda F0: jf.loop_radius(ctrl, params, w, F0))(F))
-        return jax.vmap(one)(worlds)
-
-    return jax.jit(worst, static_argnums=0)
+@partial(jax.jit, static_argnums=0)
+def _worst_radii(ctrl, params, worlds, F):
+    """Worst radius over the forces ``F`` (N) on each of ``worlds``, ``(n,)``. The parameters are an argument,
+    not a constant, so every set of one controller runs the same compiled program."""
+    one = lambda w: jnp.max(jax.vmap(lambda F0: jf.loop_radius(ctrl, params, w, F0))(F))
+    return jax.vmap(one)(worlds)
 
 
 def main(argv=None) -> int:
@@ -95,8 +84,6 @@ def _main(argv) -> int:
         if path != "default":
             read_params_file(path, expect=ctrl)  # a file of another controller, or a bad one: before any set runs
         pairs.append((ctrl, path))
-    import jax
-
     jax.config.update("jax_enable_x64", True)
     rows = []
     for ctrl, path in pairs:
