@@ -55,7 +55,7 @@ from ._version import __version__  # noqa: E402
 from .analysis.metrics import Metrics, as_dict as metrics_dict, from_accumulators, metrics  # noqa: E402
 from .controllers import check_hurwitz, hurwitz  # noqa: E402
 from .analysis.stability import StabilityReport, stability_report  # noqa: E402
-from .analysis.certificate import loop_radius, radius_barrier  # noqa: E402
+from .analysis.certificate import loop_radii, loop_radius, radius_barrier  # noqa: E402
 from .sweep import (  # noqa: E402
     Axis,
     Range,

@@ -99,6 +99,8 @@ def test_the_number_of_rbf_centres_may_vary():
 def test_stability_report_refuses_forces_loop_radius_refuses():
     with pytest.raises(jf.ParameterError, match=r"F0 = -0\.1 is outside the allowed range \(0, 10\]"):
         jf.loop_radius(CTRL, P0, W0, -0.1)
+    with pytest.raises(jf.ParameterError, match=r"loop_radii\.forces = .* is outside the allowed range \(0, 10\]"):
+        jf.loop_radii(CTRL, P0, W0, np.array([0.1, 0.0]))
     refused(r"forces\[0\] = -0\.1 is outside the allowed range \(0, 10\]", jf.stability_report, CTRL, P0, W0,
             forces=(-0.1, 0.0))
     refused(r"forces\[1\] = 0 is outside the allowed range \(0, 10\]", jf.stability_report, CTRL, P0, W0,

@@ -283,10 +283,10 @@ class Objective:
 
     def radii(self, params: Any, sc: Scenarios) -> Any:
         """The certificate of each scenario: sampled-loop spectral radii ``(N, len(cfg.radius_forces))``
-        of the linearised loop (:func:`jaxforce.loop_radius`) in the scenario's world, at each operating force."""
+        of the linearised loop (:func:`jaxforce.loop_radii`) in the scenario's world, at each operating force."""
         forces = jnp.asarray(self.cfg.radius_forces, dtype=jnp.result_type(float))
-        one = lambda s: jax.vmap(lambda F0: jaxforce.loop_radius(self.controller, params, scenario_world(self.world, s), F0))(forces)
-        return jax.vmap(one)(sc)
+        worlds = jax.vmap(lambda s: scenario_world(self.world, s))(sc)
+        return jaxforce.loop_radii(self.controller, params, worlds, forces)
 
     def barrier(self, params: Any, sc: Scenarios) -> Any:
         """``w_radius`` times :func:`jaxforce.radius_barrier` of the worst radius over the batch's scenarios

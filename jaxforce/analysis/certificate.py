@@ -310,6 +310,24 @@ def loop_radius(controller, params, world: World, F0, *, settle: float | None = 
     return linearise(linear_part(controller, params), params, world, F0, settle)[0]
 
 
+def loop_radii(controller, params, worlds: World, forces) -> Array:
+    """:func:`loop_radius` on each of ``worlds`` at each of ``forces``: the certificate of a batch.
+
+    Args:
+      controller: controller object.
+      params: its parameter pytree (one set for every world).
+      worlds: a :class:`~jaxforce.World` whose leaves carry a leading axis of ``N`` worlds (one per
+        scenario or membrane, e.g. built with ``jax.vmap``).
+      forces: operating forces, N, shape ``(K,)``, each in ``(0, 10]``.
+
+    Returns:
+      Radii, dimensionless, shape ``(N, K)``; differentiable in ``params`` like :func:`loop_radius`.
+    """
+    check_force("loop_radii", "forces", forces)
+    one = lambda w: jax.vmap(lambda F0: loop_radius(controller, params, w, F0))(forces)
+    return jax.vmap(one)(worlds)
+
+
 def radius_barrier(radius: Array, radius_max: float = 1.0, width: float = 0.02) -> Array:
     """Smooth barrier ``softplus((radius - radius_max) / width)`` for the tuning objective.
 

@@ -1,5 +1,5 @@
 """How much of the tissue box a gain set's certificate covers: the share of sampled box membranes on
-which the linearised sampled loop (:func:`jaxforce.loop_radius`, at the certificate's forces) is
+which the linearised sampled loop (:func:`jaxforce.loop_radii`, at the certificate's forces) is
 unstable.
 
 A tuned set is certified on its training and held-out membranes only; this measures the rest of the
@@ -51,8 +51,7 @@ def radii_on(controller: str, params_file: str, lam, gamma, nu, forces=FORCES) -
 def _worst_radii(ctrl, params, worlds, F):
     """Worst radius over the forces ``F`` (N) on each of ``worlds``, ``(n,)``. The parameters are an argument,
     not a constant, so every set of one controller runs the same compiled program."""
-    one = lambda w: jnp.max(jax.vmap(lambda F0: jf.loop_radius(ctrl, params, w, F0))(F))
-    return jax.vmap(one)(worlds)
+    return jnp.max(jf.loop_radii(ctrl, params, worlds, F), axis=1)
 
 
 def main(argv=None) -> int:
