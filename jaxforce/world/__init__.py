@@ -3,7 +3,7 @@
 See docs/model.md for the equations, parameters, units and presets.
 """
 
-from .contact import MEMBRANES, Membrane, contact_force, gamma_from_a_hc, membrane
+from .contact import MEMBRANES, Membrane, a_hc_from_gamma, contact_force, gamma_from_a_hc, membrane
 from .drive import Drive
 from .plant import BoucWen, Friction, Plant, PlantState
 from .presets import TISSUE_BOX, WORLD_PRESETS, World, world

@@ -105,6 +105,11 @@ def gamma_from_a_hc(a_hc, lam):
     return 1.5 * a_hc * lam
 
 
+def a_hc_from_gamma(gamma, lam):
+    """The damping factor ``a_hc``, s/m, of :func:`gamma_from_a_hc`'s ``gamma`` (its inverse)."""
+    return gamma / (1.5 * lam)
+
+
 def membrane(name: str = "single_layer") -> Membrane:
     """A membrane preset: ``single_layer`` (default) or ``two_layer`` (double thickness)."""
     try:

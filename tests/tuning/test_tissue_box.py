@@ -223,6 +223,13 @@ def test_stable_share_counts_unstable_box_membranes(tmp_path, capsys):
     doc = json.loads((tmp_path / "stable_share.json").read_text())
     shares = [row["unstable_share"] for row in doc["rows"]]
     assert shares[0] == pytest.approx(np.mean(r > 1.0)) and shares[1] < shares[0]
+    # split by bands of each tissue column: every membrane in one band, the counts weighting the shares
+    for row in doc["rows"]:
+        for k, bands in row["by_tissue"].items():
+            n = np.array([b["n"] for b in bands])
+            assert n.sum() == 6, k
+            share = np.array([b["unstable_share"] if b["n"] else 0.0 for b in bands])
+            assert np.sum(n * share) / 6 == pytest.approx(row["unstable_share"]), k
     assert doc["manifest"]["seed"] == 3
 
 
@@ -361,7 +368,7 @@ def test_stable_share_checks_every_set_before_computing_any(tmp_path, capsys, mo
     def fail(*a, **k):
         raise AssertionError("a set was computed before every set was checked")
 
-    monkeypatch.setattr(stable_share, "radii", fail)
+    monkeypatch.setattr(stable_share, "radii_on", fail)
     assert stable_share.main(["--n", "2", f"proposed={mine}", f"pid_dob={mine}"]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "proposed.json" in err and "'pid_dob'" in err, err
@@ -392,3 +399,17 @@ def test_box_cli_refuses_a_repeated_frequency_or_controller(args, words, tmp_pat
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and words in err, err
     assert not (tmp_path / "box").exists()
+
+
+def test_band_rates_put_each_value_in_one_band_the_last_one_closed(monkeypatch):
+    x = np.array([5.0, 19.9, 20.0, 60.0, 100.0])
+    flags = np.array([True, False, True, True, False])
+    rows = box.band_rates(x, flags, (5, 20, 40, 60, 100), "a_hc", "pass_rate")
+    assert [r["a_hc"] for r in rows] == [[5, 20], [20, 40], [40, 60], [60, 100]]
+    assert [r["n"] for r in rows] == [2, 1, 0, 2]
+    assert rows[0]["pass_rate"] == 0.5 and rows[1]["pass_rate"] == 1.0 and math.isnan(rows[2]["pass_rate"])
+    assert rows[3]["pass_rate"] == 0.5  # 100 is in the last band
+    # by_band is band_rates of one controller's rows and its pass mask
+    table = {"controller": np.array(["proposed"] * 5 + ["pid_dob"]), "membrane.a_hc": np.append(x, 50.0)}
+    monkeypatch.setattr(box, "pass_mask", lambda t, c: flags)
+    assert box.by_band(table, "proposed", (5, 20, 40, 60, 100)) == rows

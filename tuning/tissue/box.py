@@ -128,17 +128,30 @@ def pass_mask(table: dict[str, np.ndarray], controller: str) -> np.ndarray:
     return passed(rows_of(table, controller), "maxae", PASS_THRESHOLD)
 
 
-def by_band(table: dict[str, np.ndarray], controller: str, edges: Sequence[float] = (5, 20, 40, 60, 80, 100)) -> list:
-    """Pass rate per ``a_hc`` band ``[edges[i], edges[i+1])`` (s/m): where in the box a set fails."""
-    sel = np.asarray(table["controller"]) == controller
-    a = np.asarray(table["membrane.a_hc"], dtype=float)[sel]
-    ok = pass_mask(table, controller)
+A_HC_EDGES = (5, 20, 40, 60, 80, 100)
+"""Bands of the damping ratio ``a_hc``, s/m, that box summaries report by."""
+BAND_EDGES = {"a_hc": A_HC_EDGES, "lam": (5e3, 1e4, 2e4, 4e4, 1e5), "nu": (1.2, 1.4, 1.6, 1.8, 1.9)}
+"""Bands of each tissue column (``lam`` N/m^nu, ``a_hc`` s/m, ``nu``), spanning ``TISSUE_BOX``."""
+
+
+def band_rates(x, flags, edges: Sequence[float], key: str, rate: str) -> list:
+    """The share of ``flags`` (booleans) that are true in each band ``[edges[i], edges[i+1])`` of the
+    values ``x`` (the last band closed): ``[{key: [lo, hi], "n": count, rate: share}, ...]``, the share
+    NaN for an empty band."""
+    x, flags = np.asarray(x, dtype=float), np.asarray(flags, dtype=bool)
     rows = []
     for lo, hi in zip(edges[:-1], edges[1:]):
-        m = (a >= lo) & ((a < hi) if hi != edges[-1] else (a <= hi))
-        rows.append({"a_hc": [float(lo), float(hi)], "n": int(m.sum()),
-                     "pass_rate": float(ok[m].mean()) if m.any() else math.nan})
+        m = (x >= lo) & ((x < hi) if hi != edges[-1] else (x <= hi))
+        rows.append({key: [float(lo), float(hi)], "n": int(m.sum()),
+                     rate: float(flags[m].mean()) if m.any() else math.nan})
     return rows
+
+
+def by_band(table: dict[str, np.ndarray], controller: str, edges: Sequence[float] = A_HC_EDGES) -> list:
+    """Pass rate per ``a_hc`` band ``[edges[i], edges[i+1])`` (s/m): where in the box a set fails."""
+    sel = np.asarray(table["controller"]) == controller
+    return band_rates(np.asarray(table["membrane.a_hc"], dtype=float)[sel], pass_mask(table, controller),
+                      edges, "a_hc", "pass_rate")
 
 
 PHASES = ("after a trough", "before a peak", "after a peak", "before a trough")

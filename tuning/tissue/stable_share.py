@@ -8,7 +8,9 @@ box. Usage::
     python -m tuning.tissue.stable_share --n 1024 --seed 77 --out DIR \\
         proposed=tuning/results/tissue_box/proposed/best_params.json [controller=FILE|default ...]
 
-Writes ``DIR/stable_share.json`` (with the manifest of the run) and prints one line per set.
+Writes ``DIR/stable_share.json`` (with the manifest of the run) and prints, per set, the share and its
+split by bands of each tissue column (``by_tissue``: ``lam``, ``a_hc``, ``nu``;
+:data:`tuning.tissue.box.BAND_EDGES`), which says where in the box the loop is unstable.
 """
 
 from __future__ import annotations
@@ -84,14 +86,25 @@ def _main(argv) -> int:
             read_params_file(path, expect=ctrl)  # a file of another controller, or a bad one: before any set runs
         pairs.append((ctrl, path))
     jax.config.update("jax_enable_x64", True)
+    from jaxforce.world import a_hc_from_gamma
+    from tuning.objective import sample_membranes
+    from tuning.tissue.box import BAND_EDGES, band_rates
+
+    lam, gamma, nu = sample_membranes(a.n, a.seed)
+    columns = {"lam": lam, "a_hc": a_hc_from_gamma(gamma, lam), "nu": nu}
     rows = []
     for ctrl, path in pairs:
-        r = radii(ctrl, path, a.n, a.seed)
-        row = {"controller": ctrl, "params": path, "unstable_share": float(np.mean(r > 1.0)),
-               "median_radius": float(np.median(r)), "worst_radius": float(np.max(r))}
+        r = radii_on(ctrl, path, lam, gamma, nu)
+        bad = r > 1.0
+        row = {"controller": ctrl, "params": path, "unstable_share": float(np.mean(bad)),
+               "median_radius": float(np.median(r)), "worst_radius": float(np.max(r)),
+               "by_tissue": {k: band_rates(x, bad, BAND_EDGES[k], k, "unstable_share") for k, x in columns.items()}}
         rows.append(row)
         print(f"{ctrl:8s} {path}: linearised loop unstable on {100 * row['unstable_share']:.1f} % of {a.n} box "
               f"membranes (median radius {row['median_radius']:.4f}, worst {row['worst_radius']:.3f})", flush=True)
+        for k, bands in row["by_tissue"].items():
+            cells = ", ".join(f"[{b[k][0]:g}, {b[k][1]:g}] {100 * b['unstable_share']:.1f} %" for b in bands)
+            print(f"{'':8s}   by {k}: {cells}", flush=True)
     if a.out:
         from jaxforce.io import ensure_writable_dir, manifest, write_json
 
