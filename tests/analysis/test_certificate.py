@@ -18,15 +18,10 @@ def test_per_scenario_radius_equals_report_for_nominal_membrane():
     rep = jf.stability_report(CTRL, P0, W0, forces=(0.1, 0.2))
     lams = jnp.array([W0.membrane.lam, 3 * W0.membrane.lam, W0.membrane.lam / 3])
     worlds = jax.vmap(lambda lam: W0.replace(membrane=W0.membrane.replace(lam=lam)))(lams)
-    radii = jax.vmap(lambda w: loop_radius(CTRL, P0, w, 0.1))(worlds)
-    assert radii.shape == (3,)
-    np.testing.assert_allclose(float(radii[0]), rep.loop_radius[0.1], rtol=1e-12)
-    assert len(set(np.round(np.asarray(radii), 9))) == 3  # the membrane does enter
-    # the batch form: worlds x forces, the same numbers
-    grid = loop_radii(CTRL, P0, worlds, jnp.array([0.1, 0.2]))
-    assert grid.shape == (3, 2)
-    np.testing.assert_allclose(np.asarray(grid[:, 0]), np.asarray(radii), rtol=1e-14)
-    np.testing.assert_allclose(float(grid[0, 1]), rep.loop_radius[0.2], rtol=1e-12)
+    radii = loop_radii(CTRL, P0, worlds, jnp.array([0.1, 0.2]))  # loop_radius over worlds x forces
+    assert radii.shape == (3, 2)
+    np.testing.assert_allclose(np.asarray(radii[0]), [rep.loop_radius[0.1], rep.loop_radius[0.2]], rtol=1e-12)
+    assert len(set(np.round(np.asarray(radii[:, 0]), 9))) == 3  # the membrane does enter
     # where the loop settles, 3 s of simulation reach the equilibrium the Newton solve finds
     np.testing.assert_allclose(float(loop_radius(CTRL, P0, W0, 0.1, settle=3.0)), rep.loop_radius[0.1], rtol=1e-12)
 

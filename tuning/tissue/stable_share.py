@@ -27,14 +27,15 @@ from jaxforce._pytree import strong_floats
 from jaxforce.controllers import controller
 from jaxforce.io import read_params_file
 from jaxforce.validation import ParameterError
+from jaxforce.world import a_hc_from_gamma
+from tuning.objective import sample_membranes
+from tuning.tissue.box import BAND_EDGES, band_rates
 
 FORCES = (0.02, 0.1, 0.2)
 
 
 def radii(controller: str, params_file: str, n: int, seed: int, forces=FORCES) -> np.ndarray:
     """Worst radius over ``forces`` on each of ``n`` box membranes (:func:`tuning.objective.sample_membranes`), ``(n,)``."""
-    from tuning.objective import sample_membranes
-
     return radii_on(controller, params_file, *sample_membranes(n, seed), forces=forces)
 
 
@@ -86,10 +87,6 @@ def _main(argv) -> int:
             read_params_file(path, expect=ctrl)  # a file of another controller, or a bad one: before any set runs
         pairs.append((ctrl, path))
     jax.config.update("jax_enable_x64", True)
-    from jaxforce.world import a_hc_from_gamma
-    from tuning.objective import sample_membranes
-    from tuning.tissue.box import BAND_EDGES, band_rates
-
     lam, gamma, nu = sample_membranes(a.n, a.seed)
     columns = {"lam": lam, "a_hc": a_hc_from_gamma(gamma, lam), "nu": nu}
     rows = []
