@@ -413,3 +413,18 @@ def test_band_rates_put_each_value_in_one_band_the_last_one_closed(monkeypatch):
     table = {"controller": np.array(["proposed"] * 5 + ["pid_dob"]), "membrane.a_hc": np.append(x, 50.0)}
     monkeypatch.setattr(box, "pass_mask", lambda t, c: flags)
     assert box.by_band(table, "proposed", (5, 20, 40, 60, 100)) == rows
+
+
+def test_summary_markdown_shows_each_sets_pass_rate_per_damping_band():
+    from tuning.tissue.summary import to_markdown
+
+    bands = box.band_rates(np.array([10.0, 30.0, 35.0]), np.array([True, False, True]), (5, 20, 40, 60),
+                           "a_hc", "pass_rate")
+    r = {"controllers": {"pid_dob": {"pass_rate": 2 / 3, "maxae_mN_quantiles_of_ok": {"p50": 1.0, "p90": 2.0},
+                                     "status": {}, "n_points": 3, "n_pass": 2, "by_a_hc": bands,
+                                     "failures_by_phase": dict.fromkeys(box.PHASES, 0)}},
+         "command": "jaxforce sweep ..."}
+    s = {"criterion": "c", "sample": dataclasses.asdict(box.BoxSample(n=3)), "results": {"0.5Hz": {"robust": r, "cmaes": r}}}
+    md = to_markdown(s)
+    assert "| controller | set | 5-20 | 20-40 | 40-60 |" in md
+    assert "| pid_dob | robust | 100 % | 50 % | - |" in md  # an empty band is a dash, not NaN

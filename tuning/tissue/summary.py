@@ -129,6 +129,19 @@ def _rows(sets: dict):
                 yield c, set_name, ev["controllers"][c]
 
 
+def _band_table(sets: dict) -> list[str]:
+    """Markdown lines: each set's pass rate per damping band (``by_a_hc``), where in the box it fails;
+    none for results written before the bands were recorded."""
+    rows = [(c, n, r["by_a_hc"]) for c, n, r in _rows(sets) if r.get("by_a_hc")]
+    if not rows:
+        return []
+    bands = [f"{b['a_hc'][0]:g}-{b['a_hc'][1]:g}" for b in rows[0][2]]
+    rate = lambda b: "-" if not b["n"] else f"{100 * b['pass_rate']:.0f} %"
+    return (["", "Pass rate by damping band (`a_hc`, s/m; each band's point count is in `summary.json`, `by_a_hc`):", "",
+             "| controller | set | " + " | ".join(bands) + " |", "|---|---|" + "---|" * len(bands)]
+            + [f"| {c} | {n} | " + " | ".join(rate(b) for b in bs) + " |" for c, n, bs in rows])
+
+
 def to_markdown(s: dict, argv: Sequence[str] = (), oracle: dict | None = None) -> str:
     from jaxforce.simulate import STATUS_NAMES
 
@@ -159,6 +172,7 @@ def to_markdown(s: dict, argv: Sequence[str] = (), oracle: dict | None = None) -
             ph = r["failures_by_phase"]
             lines.append(f"| {c} | {set_name} | {r['n_points'] - r['n_pass']} | "
                          + " | ".join(str(ph[n]) for n in boxmod.PHASES) + " |")
+        lines += _band_table(sets)
         lines += [""] + [f"- {n}: `{sets[n]['command']}`" for n in sets] + [""]
     lines += ["## Targets", ""]
     hz = s["results"].get("0.5Hz")
