@@ -212,7 +212,7 @@ def test_stable_share_counts_unstable_box_membranes(tmp_path, capsys):
     assert stable_share.main(["proposed=nope.json"]) == 2
     assert stable_share.main(["--n", "0", "proposed=default"]) == 2
     assert "outside the allowed range" in capsys.readouterr().err
-    r = stable_share.radii("proposed", "default", 6, 3)
+    r = stable_share.radii_on("proposed", "default", *stable_share.sample_membranes(6, 3))
     assert r.shape == (6,) and np.all(np.isfinite(r)) and np.any(r > 1.0)
     soft = jaxforce.controller("proposed").default_params()
     soft = soft.replace(gains=soft.gains.replace(mu=0.5, beta=100.0))

@@ -34,11 +34,6 @@ from tuning.tissue.box import BAND_EDGES, band_rates
 FORCES = (0.02, 0.1, 0.2)
 
 
-def radii(controller: str, params_file: str, n: int, seed: int, forces=FORCES) -> np.ndarray:
-    """Worst radius over ``forces`` on each of ``n`` box membranes (:func:`tuning.objective.sample_membranes`), ``(n,)``."""
-    return radii_on(controller, params_file, *sample_membranes(n, seed), forces=forces)
-
-
 def radii_on(controller: str, params_file: str, lam, gamma, nu, forces=FORCES) -> np.ndarray:
     """Worst radius over ``forces`` on each membrane ``(lam N/m^nu, gamma N s/m^(nu+1), nu)`` (arrays ``(n,)``),
     default world; ``params_file`` ``"default"``: the shipped defaults."""
