@@ -2,10 +2,13 @@
 
     python -m tuning.probe --config tuning/configs/robust_membranes.toml            # steps 0.25 and 0.5
     python -m tuning.probe --config ... --steps 0.1 0.25 1.0 --out tuning/results/robust_membranes
+    python -m tuning.probe --config ... --start runs/tune/baseline_params.json   # around a tuned point
 
 A local gradient method needs the objective to be smooth on the scale of its
 steps. This command evaluates the configured objective (exact sign, the full
-training set, fixed noise seeds) at the start point ``z0`` and at
+training set, fixed noise seeds) at the start point ``z0`` (the config's
+``start_params``, or ``--start``'s parameter file, e.g. a tuning run's
+``baseline_params.json`` or ``gradient_params.json``) and at
 ``z0 +- step`` along each tuned coordinate of ``z`` (log-gain units for the
 positive gains), and flags the start as a *local maximum* along a coordinate
 when both neighbours are lower: there the pathwise gradient describes
@@ -76,6 +79,9 @@ def _main(argv) -> int:
     ap.add_argument("--steps", type=float, nargs="+", default=[0.25, 0.5],
                     help="steps along each coordinate of z, in log-gain units (z = log of the gain for positive "
                          "gains); finite and > 0 (default 0.25 0.5)")
+    ap.add_argument("--start", default=None, metavar="FILE",
+                    help="parameter file (JSON) to probe around, e.g. a tuning run's baseline_params.json "
+                         "(default: the config's start_params, else the controller's defaults)")
     ap.add_argument("--out", default=None, help="folder for probe.json / probe.md (default: print only)")
     ap.add_argument("--force", action="store_true", help="replace a probe.json of another probe (config, steps) in --out")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -86,8 +92,13 @@ def _main(argv) -> int:
                              "units: 10 is a factor e^10 on a gain)")
     from . import config as tconfig
 
-    cfg = tconfig.load(a.config)
+    if a.start and not Path(a.start).is_file():
+        raise ParameterError(f"--start = {a.start!r}: no such parameter file; allowed: a parameter file (JSON) "
+                             "of the config's controller, e.g. a tuning run's baseline_params.json")
+    cfg = tconfig.load(a.config, {"start_params": a.start} if a.start else None)
     config = {"config": a.config, "name": cfg.name, "steps": list(a.steps)}
+    if a.start:  # (probes of the config's own start keep the study record they had before --start)
+        config["start_params"] = str(cfg.start_params)
     if a.out:  # before the probe runs: a folder that cannot take the files, or another probe's file
         from jaxforce.io import ensure_writable_dir
         from jaxforce.rundir import check_same_study
@@ -110,8 +121,10 @@ def _main(argv) -> int:
         out = Path(a.out)
         doc = {**res, "manifest": manifest(config, seed=cfg.seed)}
         atomic_write_text(out / "probe.json", json.dumps(doc, indent=2))
+        start = f" --start {a.start}" if a.start else ""
         atomic_write_text(out / "probe.md", f"# Landscape probe: {cfg.name}\n\n`python -m tuning.probe --config "
-                                            f"{a.config} --steps {' '.join(f'{s:g}' for s in a.steps)}`\n\n{md}\n")
+                                            f"{a.config}{start} --steps {' '.join(f'{s:g}' for s in a.steps)}`"
+                                            f"\n\n{md}\n")
         print(f"wrote {out / 'probe.json'} and probe.md")
     return 0
 

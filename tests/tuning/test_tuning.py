@@ -259,6 +259,28 @@ def test_probe_tiny(tmp_path, capsys):
     assert res["manifest"]["seed"] == 0 and res["manifest"]["config"]["steps"] == [0.5]
 
 
+def test_probe_start_file_moves_the_probed_point(tmp_path, capsys):
+    from tuning import probe
+
+    ctrl = jaxforce.controller("proposed")
+    p0 = ctrl.default_params()
+    start = tmp_path / "start.json"
+    jaxforce.io.save_params(start, "proposed", p0.replace(gains=p0.gains.replace(mu=2.0 * p0.gains.mu)))
+    base, moved = tmp_path / "base", tmp_path / "moved"
+    assert probe.main(["--config", TINY, "--steps", "0.5", "--quiet", "--out", str(base)]) == 0
+    assert probe.main(["--config", TINY, "--steps", "0.5", "--quiet", "--out", str(moved), "--start", str(start)]) == 0
+    a, b = (json.loads((d / "probe.json").read_text()) for d in (base, moved))
+    assert b["start"] != a["start"] and b["manifest"]["config"]["start_params"] == str(start)
+    assert "start_params" not in a["manifest"]["config"]  # a probe of the config's own start keeps its record
+    assert f"--start {start}" in (moved / "probe.md").read_text()
+    capsys.readouterr()
+    # a missing file: one line, exit 2, no folder
+    assert probe.main(["--config", TINY, "--start", str(tmp_path / "no.json"), "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "--start" in err and "no.json" in err, err
+    assert not (tmp_path / "x").exists()
+
+
 @pytest.mark.parametrize("step", ["0", "-0.5", "nan", "inf", "1e300"])
 def test_probe_refuses_non_positive_or_non_finite_steps(tmp_path, capsys, step):
     from tuning import probe
