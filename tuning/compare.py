@@ -290,6 +290,32 @@ def _reach(res: dict, level: float) -> float:
     return float(np.median(first))
 
 
+BOOTSTRAP_DRAWS = 4000  # resamples of the seeds for the interval of a median's relative difference
+BOOTSTRAP_LEVEL = 0.9
+
+
+def relative_median_interval(a, b, draws: int = BOOTSTRAP_DRAWS, level: float = BOOTSTRAP_LEVEL,
+                             seed: int = 0) -> list[float]:
+    """Bootstrap interval of ``(median(a) - median(b)) / |median(b)|`` over paired seeds.
+
+    ``a[i]`` and ``b[i]`` are two methods' final values on seed ``i`` (the same training draws: pycma
+    shares the tuner's batch stream). The seeds are resampled with replacement, the same indices for
+    both, ``draws`` times; the result is the central ``level`` interval ``[lo, hi]`` of the relative
+    difference (percentile bootstrap, a fixed generator: the same data give the same interval). It
+    says whether a median's gap to pycma is resolved by this many seeds: with 5 seeds the interval
+    of the paper problem spans several per cent.
+    """
+    import numpy as np
+
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if a.shape != b.shape or a.ndim != 1 or a.size < 2:
+        raise ValueError(f"paired per-seed values of equal length >= 2 needed, got {a.shape} and {b.shape}")
+    idx = np.random.default_rng(seed).integers(0, a.size, (draws, a.size))
+    mb = np.median(b[idx], axis=1)
+    d = (np.median(a[idx], axis=1) - mb) / np.abs(mb)
+    return [float(v) for v in np.quantile(d, [(1 - level) / 2, (1 + level) / 2])]
+
+
 def _targets(name: str, out: dict) -> None:
     ms = out["methods"]
     if "cmaes" not in ms:
@@ -304,6 +330,9 @@ def _targets(name: str, out: dict) -> None:
         d_ho = (f["heldout"]["median"] - cm["heldout"]["median"]) / abs(cm["heldout"]["median"])
         reach = _reach(r, cm["train"]["median"])
         row = {"rel_train": d_tr, "rel_heldout": d_ho, "reach_sims": reach}
+        if len(f["train"]["per_seed"]) >= 2:
+            row["ci_train"] = relative_median_interval(f["train"]["per_seed"], cm["train"]["per_seed"])
+            row["ci_heldout"] = relative_median_interval(f["heldout"]["per_seed"], cm["heldout"]["per_seed"])
         if name == "highdim":
             row["met"] = bool(reach <= out["budget"] / 5 and f["heldout"]["median"] <= cm["heldout"]["median"])
         else:
@@ -436,6 +465,8 @@ def merged(paths: list[str], parts: list[dict]) -> dict:
     for p, part in zip(paths, parts):
         res["problems"].update(part["problems"])
         res["parts"].append({"file": p, "meta": part["meta"], "manifest": part["manifest"]})
+    for name, prob in res["problems"].items():  # a pure function of the runs: files older than a
+        _targets(name, prob)                   # target's fields (its interval) get them
     m0 = parts[0]["meta"]
     res["meta"] = {"command": " ; ".join(part["meta"]["command"] for part in parts), "seeds": m0["seeds"],
                    "wall_s": max(part["meta"]["wall_s"] for part in parts),

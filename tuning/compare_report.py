@@ -26,7 +26,10 @@ def markdown(res: dict) -> str:
          "point (gradient: the iterate; pycma: the distribution mean) at the end of the budget. "
          "`x fwd`: one step's wall time over one forward pass of the training batch (both over the seeds at "
          "once); `per sim`: the same per simulation counted, in forward-run equivalents. `reach`: median "
-         "simulations until the training objective is at or below pycma's final median (inf: never).", ""]
+         "simulations until the training objective is at or below pycma's final median (inf: never). "
+         "`vs pycma`: the relative difference of the medians, with its 90 % interval in brackets where "
+         "recorded (bootstrap over the paired seeds, `tuning.compare.relative_median_interval`): an "
+         "interval that holds 0 means this many seeds do not tell the two medians apart.", ""]
     for name, p in res["problems"].items():
         L += [f"## {name}: {p['n_scalars']} scalars, {p['n_train']} training / {p['n_heldout']} held-out "
               f"scenarios, budget {p['budget']} simulations", "",
@@ -45,7 +48,8 @@ def markdown(res: dict) -> str:
             t = p.get("targets", {}).get(meth)
             cost = (f"{r['step_cost_x_forward_batch']:.2f} | {r['cost_per_sim_forward_equiv']:.2f}"
                     if "step_cost_x_forward_batch" in r else "- | 1 (forward runs)")
-            vs = f"{100 * t['rel_train']:+.1f} % / {100 * t['rel_heldout']:+.1f} %" if t else "-"
+            vs = (f"{100 * t['rel_train']:+.1f} %{_ci(t, 'ci_train')} / {100 * t['rel_heldout']:+.1f} %"
+                  f"{_ci(t, 'ci_heldout')}") if t else "-"
             reach = f"{t['reach_sims']:.0f}" if t else "-"
             L.append(f"| {meth} | {r['sims_per_step']} | {r['steps']} | {cost} | {fmt(f['train'])} | "
                      f"{fmt(f['heldout'])} | {reach} | {vs} | {('met' if t['met'] else 'not met') if t else '-'} |")
@@ -64,6 +68,12 @@ def markdown(res: dict) -> str:
           "highdim: reach pycma's final training objective within budget/5 simulations with held-out no worse. "
           "The plot `compare.png` shows medians and IQR bands against simulations used.", ""]
     return "\n".join(L)
+
+
+def _ci(t: dict, key: str) -> str:
+    """`` [lo, hi]`` in per cent from a target row's bootstrap interval, or nothing for files without one."""
+    ci = t.get(key)
+    return f" [{100 * ci[0]:+.1f}, {100 * ci[1]:+.1f}]" if ci else ""
 
 
 def machines(res: dict) -> str:

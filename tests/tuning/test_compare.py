@@ -108,3 +108,38 @@ def test_optimizer_override_replaces_only_the_named_fields():
     assert (smooth.smoothing_start, smooth.smoothing_end) == (0.3, 0.0) and smooth.sigma_start == 0.3
     unset = optimizer_override(["smoothing_start=none"])(smooth)
     assert unset.smoothing_start is None and unset.smoothing_end == 0.0
+
+
+def test_the_gap_to_pycma_has_a_paired_bootstrap_interval():
+    """The interval of the medians' relative difference: exact for a constant ratio, containing the
+    point estimate, deterministic, narrower with more seeds, and recorded beside each target."""
+    import numpy as np
+
+    from tuning.compare import _targets, relative_median_interval
+    from tuning.compare_report import _ci
+
+    rng = np.random.default_rng(3)
+    b = 3.9 + 0.08 * rng.standard_normal(40)
+    lo, hi = relative_median_interval(1.02 * b[:5], b[:5])
+    assert lo == pytest.approx(0.02, abs=1e-12) and hi == pytest.approx(0.02, abs=1e-12)
+    a = b + 0.08 * rng.standard_normal(40)
+    few, many = relative_median_interval(a[:5], b[:5]), relative_median_interval(a, b)
+    assert few == relative_median_interval(a[:5], b[:5])
+    for (lo, hi), n in ((few, 5), (many, 40)):
+        d = (np.median(a[:n]) - np.median(b[:n])) / np.median(b[:n])
+        assert lo <= d <= hi
+    assert many[1] - many[0] < few[1] - few[0]
+    with pytest.raises(ValueError, match="paired"):
+        relative_median_interval(a[:5], b[:4])
+
+    def final(v):
+        return {"train": {"median": float(np.median(v)), "per_seed": list(v)},
+                "heldout": {"median": float(np.median(v)), "per_seed": list(v)}}
+
+    out = {"budget": 100, "methods": {"cmaes": {"final": final(b[:5])},
+                                      "pathwise": {"final": final(1.02 * b[:5]), "sims": [0, 100],
+                                                   "train": [list(b[:5]), list(1.02 * b[:5])]}}}
+    _targets("paper", out)
+    row = out["targets"]["pathwise"]
+    assert row["ci_train"] == pytest.approx([0.02, 0.02]) and not row["met"]
+    assert _ci(row, "ci_train") == " [+2.0, +2.0]" and _ci({}, "ci_train") == ""  # files without one

@@ -124,6 +124,8 @@ def test_merge_refuses_overlapping_problems_and_records_the_merged_study(tmp_pat
     a, b, c = part(tmp_path, "paper"), part(tmp_path, "paper-again"), part(tmp_path, "robust")
     refused(capsys, ["--merge", a, b, "--out", tmp_path / "m"], "problem 'paper'", repr(a), repr(b))
     assert cmp.main(["--merge", a, c, "--out", str(tmp_path / "m")]) == 0
+    merged = json.loads((tmp_path / "m" / "compare.json").read_text())["problems"]
+    assert "ci_train" in merged["paper"]["targets"]["pathwise"]  # the targets are made again, interval and all
     runs.clear()  # the merged file is the study of both problems: rerunning it keeps them
     assert cmp.main([*BASE, "--out", str(tmp_path / "m")]) == 0 and runs == []
 
