@@ -330,7 +330,7 @@ def _targets(name: str, out: dict) -> None:
         d_ho = (f["heldout"]["median"] - cm["heldout"]["median"]) / abs(cm["heldout"]["median"])
         reach = _reach(r, cm["train"]["median"])
         row = {"rel_train": d_tr, "rel_heldout": d_ho, "reach_sims": reach}
-        if len(f["train"]["per_seed"]) >= 2:
+        if len(f["train"].get("per_seed", ())) >= 2 and len(cm["train"].get("per_seed", ())) >= 2:
             row["ci_train"] = relative_median_interval(f["train"]["per_seed"], cm["train"]["per_seed"])
             row["ci_heldout"] = relative_median_interval(f["heldout"]["per_seed"], cm["heldout"]["per_seed"])
         if name == "highdim":
