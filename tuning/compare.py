@@ -16,7 +16,7 @@ chosen on ``robust`` carry over).
 Methods: every gradient estimator of :mod:`tuning.estimators` and pycma's CMA-ES (``cmaes``), each
 with ``budget`` simulations (scenario runs) per run: a gradient method runs
 ``budget // sims_per_step`` steps (the guard's forward batch counted), pycma whole generations of its
-default population. The seeds (0 .. seeds-1) drive minibatches, sensor-noise resampling, smoothing
+default population. The seeds (``--first-seed`` .. ``--first-seed + seeds - 1``, from 0 by default) drive minibatches, sensor-noise resampling, smoothing
 offsets and pycma's sampling; all seeds of a gradient method are tuned at once
 (:class:`tuning.optimize.BatchedTuner`). The loss guard is on as configured; the stability certificate
 is not applied (pycma has none either; ``jaxforce tune`` applies both).
@@ -290,6 +290,7 @@ def _reach(res: dict, level: float) -> float:
     return float(np.median(first))
 
 
+MAX_SEED = 2**31 - 1  # run seeds become PRNG keys and pycma seeds (32-bit)
 BOOTSTRAP_DRAWS = 4000  # resamples of the seeds for the interval of a median's relative difference
 BOOTSTRAP_LEVEL = 0.9
 
@@ -349,7 +350,7 @@ RESULT_KEYS = ("problems", "meta", "manifest")
 META_KEYS = ("command", "seeds", "wall_s", "load_start")
 PROBLEM_KEYS = ("config", "budget", "n_scalars", "n_train", "n_heldout", "start", "cost", "methods")
 # --merge takes these from its files: given with it, they would be ignored
-MERGE_IGNORES = ("problems", "methods", "seeds", "budget", "train_objective", "optimizer")
+MERGE_IGNORES = ("problems", "methods", "seeds", "first_seed", "budget", "train_objective", "optimizer")
 
 
 def read_result(path, flag: str, allowed: str) -> dict:
@@ -515,6 +516,9 @@ def _parser():
     ap.add_argument("--methods", default=None, help=f"comma-separated subset of {list(METHODS)}, each at most once "
                                                     "(default: all)")
     ap.add_argument("--seeds", type=int, default=None, help="number of run seeds (0 .. N-1), >= 1 (default: 5)")
+    ap.add_argument("--first-seed", type=int, default=None, metavar="K",
+                    help="run seeds K .. K+N-1 instead (default 0): check a setting chosen on seeds 0 .. N-1 "
+                         "on seeds that did not choose it")
     ap.add_argument("--budget", type=int, default=None,
                     help="simulations per run (default: each problem config's baseline.budget)")
     ap.add_argument("--out", default="tuning/results/compare",
@@ -534,7 +538,7 @@ def _parser():
     ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
                     help="only merge the problems of these compare.json files (runs of one study with disjoint "
                          "--problems, e.g. in parallel processes) into OUT's compare.json/md/png; takes no study "
-                         "flag (--problems, --methods, --seeds, --budget, --train-objective, --optimizer)")
+                         "flag (--problems, --methods, --seeds, --first-seed, --budget, --train-objective, --optimizer)")
     return ap
 
 
@@ -574,6 +578,10 @@ def study_args(a):
     n_seeds = 5 if a.seeds is None else a.seeds
     if n_seeds < 1:
         raise ParameterError(f"--seeds = {n_seeds}; allowed: an integer >= 1")
+    first = 0 if a.first_seed is None else a.first_seed
+    if not 0 <= first <= MAX_SEED - n_seeds:
+        raise ParameterError(f"--first-seed = {first}; allowed: an integer in [0, {MAX_SEED - n_seeds}] "
+                             f"(with --seeds {n_seeds}, the last seed at most {MAX_SEED})")
     if a.budget is not None and a.budget < 1:
         raise ParameterError(f"--budget = {a.budget}; allowed: an integer >= 1 (simulations)")
     override = train_objective_override(a.train_objective) if a.train_objective else None
@@ -584,7 +592,7 @@ def study_args(a):
         check_budget(p, cfg, a.budget, meths)
         if override:
             override(cfg.objective).check()
-    return probs, meths, list(range(n_seeds)), override, opt_override
+    return probs, meths, list(range(first, first + n_seeds)), override, opt_override
 
 
 def _main(argv) -> int:

@@ -144,11 +144,31 @@ def test_merge_names_a_file_it_cannot_use(content, words, tmp_path, capsys, runs
 
 
 @pytest.mark.parametrize("flag", [["--problems", "paper"], ["--methods", "cmaes"], ["--seeds", "2"],
-                                  ["--budget", "108"], ["--optimizer", "lr=0.1"], ["--train-objective", "p=4"]])
+                                  ["--first-seed", "3"], ["--budget", "108"], ["--optimizer", "lr=0.1"],
+                                  ["--train-objective", "p=4"]])
 def test_merge_refuses_the_study_flags_it_would_ignore(flag, tmp_path, capsys, runs):
     a, b = part(tmp_path, "paper"), part(tmp_path, "robust")
     refused(capsys, ["--merge", a, b, *flag, "--out", tmp_path / "m"], f"{flag[0]} = ", "with --merge")
     assert not (tmp_path / "m").exists()
+
+
+def test_first_seed_runs_other_seeds_as_another_study(tmp_path, capsys, monkeypatch):
+    got = []
+
+    def run_problem(name, path, seeds, budget, methods, progress=True, train_objective=None, optimizer=None):
+        got.append(list(seeds))
+        return fake_problem(name, len(seeds), budget or 1080, methods)
+
+    monkeypatch.setattr(cmp, "run_problem", run_problem)
+    out = tmp_path / "c"
+    assert cmp.main([*BASE, "--first-seed", "10", "--out", str(out)]) == 0
+    assert got == [[10, 11], [10, 11]]
+    assert json.loads((out / "compare.json").read_text())["meta"]["seeds"] == [10, 11]
+    refused(capsys, [*BASE, "--out", out], "holds another study", "seeds")  # seeds 0, 1: not the same study
+    for bad in ("-1", str(cmp.MAX_SEED)):
+        refused(capsys, [*BASE, "--first-seed", bad, "--out", tmp_path / "d"], f"--first-seed = {bad}",
+                f"[0, {cmp.MAX_SEED - 2}]")
+    assert not (tmp_path / "d").exists()
 
 
 @pytest.mark.parametrize("flag, value, twice", [("--methods", "pathwise,pathwise,cmaes", "pathwise"),
