@@ -428,3 +428,17 @@ def test_summary_markdown_shows_each_sets_pass_rate_per_damping_band():
     md = to_markdown(s)
     assert "| controller | set | 5-20 | 20-40 | 40-60 |" in md
     assert "| pid_dob | robust | 100 % | 50 % | - |" in md  # an empty band is a dash, not NaN
+    assert "- pid_dob: box pass rate of the robust set 66.7 % [20.8, 93.9] (target 90 %: NOT met)" in md
+
+
+def test_the_target_line_gives_the_pass_rates_wilson_interval():
+    from tuning.tissue.summary import _interval, wilson_interval
+
+    lo, hi = wilson_interval(1784, 2048)  # 87.1 %: a 90 % box pass rate lies outside
+    assert lo < 1784 / 2048 < hi < 0.90 and hi - lo == pytest.approx(0.029, abs=0.002)
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0  # inside [0, 1] at the ends
+    a, b = wilson_interval(20, 100), wilson_interval(200, 1000)
+    assert b[1] - b[0] < a[1] - a[0]
+    with pytest.raises(ValueError, match="0 <= k <= n"):
+        wilson_interval(3, 2)
+    assert _interval({"n_pass": 2, "n_points": 3}).startswith(" [") and _interval({"pass_rate": 0.5}) == ""

@@ -58,6 +58,24 @@ def nominal_files(controllers: Sequence[str]) -> dict[str, str]:
     return {c: str(f) for c, f in files.items()} if all(f.exists() for f in files.values()) else {}
 
 
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval (95 % for ``z = 1.96``) of a pass fraction ``k / n``: how far the box's pass
+    rate may lie from a sample's. For an LHS sample (stratified, not independent draws) it is conservative."""
+    if n < 1 or not 0 <= k <= n:
+        raise ValueError(f"k = {k}, n = {n}; allowed: 0 <= k <= n, n >= 1")
+    p, zz = k / n, z * z
+    mid, half = (p + zz / (2 * n)) / (1 + zz / n), z * math.sqrt(p * (1 - p) / n + zz / (4 * n * n)) / (1 + zz / n)
+    return max(0.0, mid - half), min(1.0, mid + half)
+
+
+def _interval(r: dict) -> str:
+    """`` [lo, hi] %`` of a controller's result, or nothing for results written without the counts."""
+    if "n_pass" not in r or not r.get("n_points"):
+        return ""
+    lo, hi = wilson_interval(r["n_pass"], r["n_points"])
+    return f" [{100 * lo:.1f}, {100 * hi:.1f}]"
+
+
 def pass_rates(s: dict) -> dict[str, dict[str, float]]:
     """``{controller: {"<set> <freq>": fraction}}`` of a :func:`box_summary` (the shape the fair
     comparison reads, :func:`experiments.tuned.load_summary`)."""
@@ -174,15 +192,17 @@ def to_markdown(s: dict, argv: Sequence[str] = (), oracle: dict | None = None) -
                          + " | ".join(str(ph[n]) for n in boxmod.PHASES) + " |")
         lines += _band_table(sets)
         lines += [""] + [f"- {n}: `{sets[n]['command']}`" for n in sets] + [""]
-    lines += ["## Targets", ""]
+    lines += ["## Targets", "", "In brackets: the 95 % Wilson interval of the box's pass rate given the sample's "
+              "points (conservative for an LHS).", ""]
     hz = s["results"].get("0.5Hz")
     for c in (hz or {}).get("robust", {}).get("controllers", {}):
-        rate = hz["robust"]["controllers"][c]["pass_rate"]
+        r = hz["robust"]["controllers"][c]
+        rate = r["pass_rate"]
         cm = hz["cmaes"]["controllers"][c]["pass_rate"]
         verdict = ("not judged: the target is set on the paper's reference, preload 0" if smp.get("offset")
                    else ("met" if rate >= TARGET else "NOT met"))
-        txt = (f"- {c}: box pass rate of the robust set {100 * rate:.1f} % (target {100 * TARGET:.0f} %: "
-               f"{verdict}); CMA-ES set {100 * cm:.1f} %")
+        txt = (f"- {c}: box pass rate of the robust set {100 * rate:.1f} %{_interval(r)} (target "
+               f"{100 * TARGET:.0f} %: {verdict}); CMA-ES set {100 * cm:.1f} %")
         if oracle and c in oracle and not smp.get("offset"):  # the map is of the paper's reference
             o = oracle[c]
             share = o["robust"] / o["oracle"] if o["oracle"] > 0 else math.nan
