@@ -69,7 +69,7 @@ def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 def _interval(r: dict) -> str:
-    """`` [lo, hi] %`` of a controller's result, or nothing for results written without the counts."""
+    """`` [lo, hi]`` (per cent) of a controller's result, or nothing for results written without the counts."""
     if "n_pass" not in r or not r.get("n_points"):
         return ""
     lo, hi = wilson_interval(r["n_pass"], r["n_points"])
