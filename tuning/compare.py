@@ -274,7 +274,6 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
             print(f"[{name}] {m:<12} final train {f['train']['median']:.4g} [{f['train']['q25']:.4g}, "
                   f"{f['train']['q75']:.4g}]  held-out {f['heldout']['median']:.4g}  ({res['wall_s']:.0f} s)",
                   flush=True)
-    _targets(name, out)
     return out
 
 
@@ -431,8 +430,13 @@ def writable(out: Path) -> Path:
 
 
 def write_study(out: Path, res: dict) -> None:
+    """OUT's three files of ``res``. The targets are made here, from each problem's runs, for every study
+    written: a fresh run, a rerun keeping problems of an earlier file, or a merge, so that problems from
+    files older than a target's fields (the interval) get them too."""
     from jaxforce.io import atomic_write_text, write_json
 
+    for name, prob in res["problems"].items():
+        _targets(name, prob)
     write_json(out / "compare.json", res)
     atomic_write_text(out / "compare.md", markdown(res))
     plot(res, out / "compare.png")
@@ -466,8 +470,6 @@ def merged(paths: list[str], parts: list[dict]) -> dict:
     for p, part in zip(paths, parts):
         res["problems"].update(part["problems"])
         res["parts"].append({"file": p, "meta": part["meta"], "manifest": part["manifest"]})
-    for name, prob in res["problems"].items():  # a pure function of the runs: files older than a
-        _targets(name, prob)                   # target's fields (its interval) get them
     m0 = parts[0]["meta"]
     res["meta"] = {"command": " ; ".join(part["meta"]["command"] for part in parts), "seeds": m0["seeds"],
                    "wall_s": max(part["meta"]["wall_s"] for part in parts),

@@ -88,11 +88,15 @@ def test_a_rerun_of_the_same_study_keeps_its_complete_problems(tmp_path, capsys,
     assert cmp.main([*BASE, "--out", str(out)]) == 130
     first = json.loads((out / "compare.json").read_text())
     assert list(first["problems"]) == ["paper"] and first["meta"]["not_run"] == ["robust"]
+    targets = first["problems"]["paper"].pop("targets")  # as in a file older than the targets' fields
+    assert "ci_train" in targets["pathwise"]
+    (out / "compare.json").write_text(json.dumps(first))
     monkeypatch.setattr(cmp, "run_problem", fake)
     runs.clear()
     assert cmp.main([*BASE, "--out", str(out)]) == 0
     assert runs == ["robust"] and "[paper] complete" in capsys.readouterr().out
     res = json.loads((out / "compare.json").read_text())
+    assert res["problems"]["paper"].pop("targets") == targets  # made again for the kept problem
     assert res["problems"]["paper"] == first["problems"]["paper"] and res["meta"]["kept"] == ["paper"]
     assert res["earlier"]["meta"]["command"] == first["meta"]["command"]
     assert "Kept from an earlier run of this study" in (out / "compare.md").read_text()
