@@ -79,7 +79,8 @@ def tune_batched(cfg: TuneConfig, problems: Sequence[Any], *, seeds: Sequence[in
       one dict per problem: ``params`` (the tuned controller parameters, exact sign),
       ``values`` (the tuned scalars by path), ``z`` (and ``z_final``, the last iterate), ``objective`` (the exact-sign objective on
       the problem's scenarios at the returned point), ``start_objective``, ``picked``
-      (``final`` or ``best_batch`` iterate, whichever is lower), ``sims``, ``skipped``, ``history``.
+      (``final`` or ``best_batch`` iterate, whichever is lower), ``sims``, ``skipped``, ``history``,
+      ``estimator`` (the one used) and ``estimator_choice`` (``auto``'s evidence, or None).
     """
     from . import certify as cert
 
@@ -93,9 +94,10 @@ def tune_batched(cfg: TuneConfig, problems: Sequence[Any], *, seeds: Sequence[in
     ctrl, _ = start_params(cfg)
     obj = make_objective(ctrl, rp, cfg.train, cfg.objective, checkpoint=True,
                          radius_max=cfg.optimizer.radius_max)
-    tuner = Tuner(obj, trains[0], cfg.optimizer, cfg.seed)
-    bt = BatchedTuner(tuner, trains)
     z0 = rp.init()
+    # one compiled step for every problem, so "auto" makes one choice over all of their training sets
+    tuner = Tuner(obj, trains[0], cfg.optimizer, cfg.seed, choice_sets=trains)
+    bt = BatchedTuner(tuner, trains)
     states = bt.run(bt.init([z0] * len(trains), seeds), progress=progress)
     ev = jax.jit(jax.vmap(lambda z, sc: obj.loss(z, sc, 0.0)[0]))
     stack = lambda zs: jax.tree_util.tree_map(lambda *a: jnp.stack(a), *zs)
@@ -111,5 +113,6 @@ def tune_batched(cfg: TuneConfig, problems: Sequence[Any], *, seeds: Sequence[in
         out.append({"params": params, "values": {k: np.asarray(v).tolist() for k, v in rp.values(z).items()},
                     "z": z, "z_final": st.z, "objective": float(best[i] if use_best else final[i]),
                     "start_objective": float(start[i]), "picked": "best_batch" if use_best else "final",
-                    "sims": st.sims, "skipped": st.n_skipped, "history": st.history})
+                    "sims": st.sims, "skipped": st.n_skipped, "history": st.history, "estimator": tuner.cfg.estimator,
+                    "estimator_choice": tuner.estimator_choice})
     return out

@@ -35,8 +35,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch-size", type=int, default=None,
                    help="training scenarios per step (integer >= 0; 0 = all); overrides optimizer.batch_size")
     p.add_argument("--estimator", default=None,
-                   help="gradient estimator: pathwise, smoothing, alpha_order, zero_order, trimmed or windowed; "
-                        "overrides optimizer.estimator")
+                   help="gradient estimator: auto (the default: pathwise, or zero_order with a trust region where the "
+                        "start's pathwise derivatives are over 100x the objective), pathwise, smoothing, alpha_order, "
+                        "zero_order, trimmed or windowed; overrides optimizer.estimator")
     p.add_argument("--guard-scale", type=float, default=None, metavar="G",
                    help="start and largest step of the guard's trust region, in units of Adam's step (>= 1; "
                         "needs optimizer.guard); overrides optimizer.guard_scale")

@@ -13,7 +13,9 @@ reduced scale, with their own noise and membrane seeds; held-out sets disjoint f
 ``paper`` (6-D), ``robust`` (6-D, log objective over sampled membranes), ``highdim`` (117 scalars); and,
 only when asked for, ``robust_other`` (``robust`` on other membranes and noise: a check that the settings
 chosen on ``robust`` carry over).
-Methods: every gradient estimator of :mod:`tuning.estimators` and pycma's CMA-ES (``cmaes``), each
+Methods: every gradient estimator of :mod:`tuning.estimators`, the default ``auto`` (:mod:`tuning.auto`: it
+resolves per problem to one of them, and where that one is in the study the same run is reported for
+both, marked ``same_run_as``), and pycma's CMA-ES (``cmaes``), each
 with ``budget`` simulations (scenario runs) per run: a gradient method runs
 ``budget // sims_per_step`` steps (the guard's forward batch counted), pycma whole generations of its
 default population. The seeds (``--first-seed`` .. ``--first-seed + seeds - 1``, from 0 by default) drive minibatches, sensor-noise resampling, smoothing
@@ -31,6 +33,7 @@ takes files of one study with disjoint problems, and no study flag.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import math
@@ -142,6 +145,11 @@ def check_budget(name: str, cfg, budget: int | None, methods: list[str]) -> None
     for m in methods:
         if m == "cmaes":
             need, what = cfg.generation_sims(count_scalars(build_reparam(cfg).init())), "one pycma generation"
+        elif m == "auto":  # whichever it resolves to: the larger step is its rough branch's
+            from .auto import rough_recipe
+
+            need = rough_recipe(method_optimizer(cfg, m), cfg.batch_size()).sims_per_step(cfg.batch_size())
+            what = "one auto step (its zero_order branch, tuning/auto.py)"
         else:
             need, what = method_optimizer(cfg, m).sims_per_step(cfg.batch_size()), f"one {m} step"
         if B < need:
@@ -155,6 +163,7 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
     import jax.numpy as jnp
     import numpy as np
 
+    from . import auto
     from . import config as tconfig
     from .baseline import run_baseline
     from .config import count_scalars, uses_forward_mode
@@ -201,7 +210,8 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
     if progress:
         print(f"[{name}] {n} scalars, {train.size} train / {heldout.size} held-out scenarios, budget {B} sims; "
               f"pathwise gradient {ratio:.2f}x a forward pass ({out['cost']['grad_mode']})", flush=True)
-    for m in methods:
+    ran: dict = {}  # resolved optimizer config -> the method that ran it
+    for m in sorted(methods, key=lambda m: m == "auto"):  # "auto" last, so that it finds the run it chose
         t0 = time.perf_counter()
         if m == "cmaes":
             res = {"sims": [], "train": [], "heldout": []}
@@ -235,6 +245,12 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
                 continue
             ocfg = dataclasses.replace(ocfg, iterations=iters)
             ocfg.check()
+            ocfg, choice = auto.resolve(ocfg, gobj, [train], z0, cfg.batch_size())
+            per, iters = ocfg.sims_per_step(cfg.batch_size()), ocfg.iterations
+            if ocfg in ran:  # "auto" chose a method of this study: the same run, not run twice
+                same = ran[ocfg]
+                out["methods"][m] = {**copy.deepcopy(out["methods"][same]), "same_run_as": same, "estimator_choice": choice}
+                continue
             tu = Tuner(gobj, train, ocfg, 0)
             bt = BatchedTuner(tu, [train] * S)
             states = bt.init([z0] * S, seeds)
@@ -265,6 +281,9 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
                 info["windows"] = ocfg.windows
             if m == "trimmed":
                 info["trimmed_mean"] = float(np.mean([r["trimmed"] for s in states for r in s.history]))
+            if choice is not None:
+                info["estimator_choice"] = choice
+            ran[ocfg] = m
         res["final"] = {"train": _q(res["train"][-1]), "heldout": _q(res["heldout"][-1])}
         res.update(info)
         res["wall_s"] = time.perf_counter() - t0

@@ -51,7 +51,7 @@ def markdown(res: dict) -> str:
             vs = (f"{100 * t['rel_train']:+.1f} %{_ci(t, 'ci_train')} / {100 * t['rel_heldout']:+.1f} %"
                   f"{_ci(t, 'ci_heldout')}") if t else "-"
             reach = f"{t['reach_sims']:.0f}" if t else "-"
-            L.append(f"| {meth} | {r['sims_per_step']} | {r['steps']} | {cost} | {fmt(f['train'])} | "
+            L.append(f"| {_label(meth, r)} | {r['sims_per_step']} | {r['steps']} | {cost} | {fmt(f['train'])} | "
                      f"{fmt(f['heldout'])} | {reach} | {vs} | {('met' if t['met'] else 'not met') if t else '-'} |")
         extra = []
         for meth in ("alpha_order", "trimmed"):
@@ -68,6 +68,17 @@ def markdown(res: dict) -> str:
           "highdim: reach pycma's final training objective within budget/5 simulations with held-out no worse. "
           "The plot `compare.png` shows medians and IQR bands against simulations used.", ""]
     return "\n".join(L)
+
+
+def _label(meth: str, r: dict) -> str:
+    """The method's row name; ``auto`` says what it chose and from what (:mod:`tuning.auto`)."""
+    c = r.get("estimator_choice")
+    if not c:
+        return meth
+    s = c["sensitivity_max"]
+    why = f"max \\|dJ/dz\\|/J {s:.3g}" if s is not None else "a non-finite start"
+    same = f", the {r['same_run_as']} run" if r.get("same_run_as") else ""
+    return f"{meth} -> {c['estimator']} ({why}{same})"
 
 
 def _ci(t: dict, key: str) -> str:

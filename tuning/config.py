@@ -320,6 +320,8 @@ class OptimizerConfig:
         objective is rough on scales below ``sigma`` (see docs/tuning.md); the
         guard compares both points with the same offsets.
       estimator: the gradient estimator (:mod:`tuning.estimators`), one of :data:`ESTIMATORS`:
+        ``auto`` (the default: ``pathwise``, or ``zero_order`` with a trust region where a training
+        scenario's pathwise derivative at the start is over 100x its objective, :mod:`tuning.auto`),
         ``pathwise`` (the exact autodiff gradient of the batch loss), ``smoothing`` (randomised
         smoothing: the pathwise gradient at ``samples`` Gaussian offsets per scenario),
         ``alpha_order`` (Suh et al. 2022: per scenario, the blend of the first-order and the
@@ -371,7 +373,7 @@ class OptimizerConfig:
     boundary_end: float = 1e-8
     smoothing_start: float | None = None
     smoothing_end: float | None = None
-    estimator: str = "pathwise"
+    estimator: str = "auto"
     samples: int = 4
     alpha_conf: float = 3.0
     trim_factor: float = 3.0
@@ -459,15 +461,25 @@ class OptimizerConfig:
         """Offsets per scenario and step (1 for ``pathwise``)."""
         return 1 if self.estimator in DETERMINISTIC else int(self.samples)
 
+    def batch_for(self, n: int) -> int:
+        """Scenarios per step from a training set of ``n`` (``batch_size``; 0 or more than ``n``: all)."""
+        b = self.batch_size
+        return n if b in (0, None) or b >= n else int(b)
+
     def sims_per_step(self, batch: int) -> int:
-        """Simulations (scenario runs) one step costs: the estimator's runs, plus the guard's."""
+        """Simulations (scenario runs) one step costs: the estimator's runs, plus the guard's (``auto``:
+        those of ``pathwise``, in which its budget is given, :func:`tuning.auto.rough_recipe`)."""
         from .estimators import guard_runs_per_scenario, runs_per_scenario
 
+        if self.estimator == "auto":
+            return dataclasses.replace(self, estimator="pathwise").sims_per_step(batch)
         return batch * (runs_per_scenario(self) + (guard_runs_per_scenario(self) if self.guard else 0))
 
 
-ESTIMATORS = ("pathwise", "smoothing", "alpha_order", "zero_order", "trimmed", "windowed")
-DETERMINISTIC = ("pathwise", "windowed")  # no Gaussian offsets unless smoothing_start/end are set
+ESTIMATORS = ("auto", "pathwise", "smoothing", "alpha_order", "zero_order", "trimmed", "windowed")
+CONCRETE_ESTIMATORS = ESTIMATORS[1:]  # what "auto" resolves to one of (tuning.auto), and a Tuner runs
+DETERMINISTIC = ("auto", "pathwise", "windowed")  # no Gaussian offsets unless smoothing_start/end are set ("auto":
+# until it resolves, tuning.auto)
 ZERO_ORDER = ("alpha_order", "zero_order")  # built (in part) from value differences at offsets, not derivatives
 MAX_WINDOWS = 10_000
 
@@ -581,9 +593,7 @@ class TuneConfig:
 
     def batch_size(self) -> int:
         """Scenarios per step (``optimizer.batch_size``, 0 or more than the set: all)."""
-        n = self.train.size()
-        b = self.optimizer.batch_size
-        return n if b in (0, None) or b >= n else int(b)
+        return self.optimizer.batch_for(self.train.size())
 
     def gradient_sims(self) -> int:
         """Simulations the gradient tuner's whole run costs."""

@@ -64,7 +64,7 @@ import jax.numpy as jnp
 from jaxforce import ParameterError
 from jaxforce.batch import vmap_runs
 
-from .config import DETERMINISTIC, ESTIMATORS, OptimizerConfig
+from .config import CONCRETE_ESTIMATORS, DETERMINISTIC, ESTIMATORS, OptimizerConfig
 from .objective import Objective, Scenarios, _shift, smoothing_offsets, value_and_grad
 
 PER_SCENARIO = ("alpha_order", "zero_order", "trimmed")
@@ -201,8 +201,12 @@ def _windowed(cfg: OptimizerConfig, obj: Objective, z: dict, sc: Scenarios, boun
 
 
 def known_estimator(cfg: OptimizerConfig) -> str:
-    """``cfg.estimator`` if it is one of :data:`tuning.config.ESTIMATORS`, else ParameterError (no fall-through)."""
-    if cfg.estimator not in ESTIMATORS:
+    """``cfg.estimator`` if it is one of the concrete :data:`tuning.config.ESTIMATORS`, else ParameterError
+    (no fall-through; ``auto`` resolves to one of them first, :func:`tuning.auto.resolve`)."""
+    if cfg.estimator == "auto":
+        raise ParameterError("optimizer.estimator = 'auto' must be resolved first (tuning.auto.resolve); "
+                             f"allowed here: {list(CONCRETE_ESTIMATORS)}")
+    if cfg.estimator not in CONCRETE_ESTIMATORS:
         raise ParameterError(f"optimizer.estimator = {cfg.estimator!r} is not a known gradient estimator; "
                              f"allowed: {list(ESTIMATORS)}")
     return cfg.estimator

@@ -23,7 +23,7 @@ from jaxforce import ParameterError
 from jaxforce.io import manifest, save_params
 
 from . import certify as cert
-from . import gradcheck, report
+from . import auto, gradcheck, report
 from .baseline import run_baseline
 from .bench import FORWARD_MODE, reverse_mode
 from .config import ZERO_ORDER, TuneConfig, build_reparam, count_scalars, start_params, uses_forward_mode
@@ -100,7 +100,7 @@ def _grad_norm_summary(history: list) -> dict:
     return out
 
 
-SPIKE_RATIO = 100.0
+SPIKE_RATIO = auto.ROUGH_RATIO
 """A step's gradient is a spike when its raw norm exceeds this many times the run's median ``|loss|``."""
 SPIKE_SHARE = 0.1
 """Share of spiking steps from which the report suggests a sampling estimator."""
@@ -197,7 +197,7 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
     t0 = time.perf_counter()
     st = s.tuner.run(st, checkpoint_path=ck, every=cfg.checkpoint_every, fingerprint=fp, progress=progress,
                      stop_after=stop_after)
-    if st.iteration < cfg.optimizer.iterations:
+    if st.iteration < s.tuner.cfg.iterations:
         save_checkpoint(ck, st, fp)
         return None
     st = s.tuner.finish_eval(st)
@@ -288,14 +288,15 @@ def run_config(cfg: TuneConfig, out_dir: str | Path | None = None, *, resume: bo
         "comparison": comparison,
         "gradcheck": gc,
         "grad_norms": _grad_norm_summary(st.history),
-        "gradient_spikes": gradient_spikes(st.history, cfg.optimizer.estimator),
+        "gradient_spikes": gradient_spikes(st.history, s.tuner.cfg.estimator),
         "stability_table": stab_table,
         "timing": {"tune_s": tune_s, "baseline_s": base_s, "certify_s": certify_s,
                    "total_s": time.perf_counter() - t_start},
         "history": st.history,
         "clip_norm": cfg.optimizer.clip_norm,
         "clipped_steps": sum(bool(r.get("clipped")) for r in st.history),
-        "estimator": cfg.optimizer.estimator,
+        "estimator": s.tuner.cfg.estimator,
+        "estimator_choice": s.tuner.estimator_choice,  # what "auto" chose, and why (tuning.auto.evidence)
         "bounds_hit": _bounds_hit(s.reparam, z_tuned),
         "manifest": manifest(cfg.as_dict(), cfg.seed, fingerprint=fp),
     }

@@ -10,6 +10,16 @@ import numpy as np
 from jaxforce.io import atomic_write_text, write_json
 
 
+def _choice(c: dict | None) -> str:
+    """How ``estimator = "auto"`` chose (:mod:`tuning.auto`), or nothing for a named estimator."""
+    if not c:
+        return ""
+    s = c.get("sensitivity_max")
+    worst = f"{s:.3g}" if s is not None else "not finite"
+    return (f", chosen by `auto`: the start's largest relative sensitivity |dJ/dz|/J over the training set is "
+            f"{worst} ({c['rough_scenarios']} of {c['scenarios']} scenarios above {c['threshold']:g})")
+
+
 def _mn(v: float) -> str:
     return f"{1e3 * v:.3f}"
 
@@ -97,7 +107,8 @@ def markdown(rep: dict) -> str:
              f"(other membranes and noise seeds). Wall time {t['total_s']:.1f} s "
              f"(gradient tuner {t['tune_s']:.1f} s, baseline {t.get('baseline_s', 0):.1f} s, "
              f"certification {t['certify_s']:.1f} s).")
-    L.append(f"Gradient estimator: `{rep.get('estimator', 'pathwise')}`. Skipped (non-finite) steps: "
+    L.append(f"Gradient estimator: `{rep.get('estimator', 'pathwise')}`{_choice(rep.get('estimator_choice'))}. "
+             "Skipped (non-finite) steps: "
              f"{rep['optimizer']['skipped']}. Steps whose gradient was clipped to norm {rep.get('clip_norm')}: "
              f"{rep.get('clipped_steps', 0)} of {len(rep['history'])} (the plotted norms are the raw ones).")
     for k, (side, b) in (rep.get("bounds_hit") or {}).items():

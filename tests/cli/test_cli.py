@@ -165,9 +165,14 @@ def test_every_option_has_help(cmd):
 def test_tune_json_summary_on_stdout(tmp_path, capsys):
     out = tmp_path / "t"
     argv = ["tune", "--config", "tuning/configs/tiny.toml", "--quiet", "--no-baseline", "--no-grad-check",
-            "--iterations", "2", "--out", str(out), "--json", "--grad-cost-ratio", "4"]
+            "--iterations", "2", "--out", str(out), "--json", "--grad-cost-ratio", "4", "--estimator", "auto"]
     assert main(argv) == 0
     doc = json.loads(capsys.readouterr().out)
+    # "auto" resolved from the start's sensitivities (tuning/auto.py), and the report says so
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["estimator"] == "pathwise" and rep["estimator_choice"]["estimator"] == "pathwise"
+    assert rep["optimizer"]["iterations"] == 2 and rep["estimator_choice"]["sensitivity_max"] < 100
+    assert "Gradient estimator: `pathwise`, chosen by `auto`" in (out / "report.md").read_text()
     assert doc["out"] == str(out) and doc["recommended"] in ("start", "tuned")
     for w in ("start", "tuned"):
         for s in ("train", "heldout"):

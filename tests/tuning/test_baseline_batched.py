@@ -63,7 +63,7 @@ def test_budget_below_one_generation_is_an_error(tmp_path, capsys):
 @pytest.mark.parametrize(
     "over, match",
     [
-        ({"optimizer": {"estimator": "adjoint"}}, r"optimizer.estimator = 'adjoint'.*allowed: \['pathwise'"),
+        ({"optimizer": {"estimator": "adjoint"}}, r"optimizer.estimator = 'adjoint'.*allowed: \['auto', 'pathwise'"),
         ({"optimizer": {"guard_scale": 0.5}}, r"optimizer.guard_scale = 0.5; allowed: a number in \[1, 1000\]"),
         ({"optimizer": {"guard": False, "guard_scale": 4}}, r"optimizer.guard_scale = 4 needs optimizer.guard = true"),
         ({"tune": {"params": ["rbf.nope"]}}, r"unknown parameter 'rbf.nope'.*allowed"),

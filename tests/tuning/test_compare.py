@@ -69,7 +69,8 @@ def test_compare_cli_refuses_a_bad_surrogate_before_compiling(tmp_path):
 
 
 @pytest.mark.parametrize("args, words", [
-    (["--problems", "paper", "--budget", "5"], ["--budget = 5", "one pathwise step", "'paper'", ">= 12"]),
+    (["--problems", "paper", "--budget", "5"], ["--budget = 5", "one auto step", "'paper'", ">= 48"]),
+    (["--problems", "paper", "--methods", "pathwise", "--budget", "5"], ["one pathwise step", ">= 12"]),
     (["--problems", "paper", "--methods", "cmaes", "--budget", "20"], ["one pycma generation", ">= 54"]),
     (["--problems", "robust", "--methods", "smoothing", "--budget", "60"], ["one smoothing step", ">= 96"]),
 ])

@@ -140,7 +140,7 @@ def test_tune_batched_checks_a_replaced_config_before_compiling():
 
     cfg = tconfig.from_dict(_data())
     bad = dataclasses.replace(cfg, optimizer=dataclasses.replace(cfg.optimizer, estimator="adjoint"))
-    with pytest.raises(ParameterError, match=r"optimizer.estimator = 'adjoint'.*allowed: \['pathwise'"):
+    with pytest.raises(ParameterError, match=r"optimizer.estimator = 'adjoint'.*allowed: \['auto', 'pathwise'"):
         tune_batched(bad, [(2e4, 6e5, 1.5)])
     bad = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, freqs="1.0"))
     with pytest.raises(ParameterError, match=r"train.freqs = '1.0' must be a list"):

@@ -14,7 +14,7 @@ from scipy.stats import norm
 
 from jaxforce import ParameterError
 from tuning import estimators
-from tuning.config import ESTIMATORS, OptimizerConfig
+from tuning.config import CONCRETE_ESTIMATORS, OptimizerConfig
 from tuning.optimize import Tuner, load_checkpoint
 
 from ..helpers import assert_tree_allclose
@@ -42,7 +42,7 @@ def _draws(cfg, obj, z, sc, reps, sigma):
     return jax.jit(jax.vmap(one))(jax.random.split(jax.random.PRNGKey(1), reps))
 
 
-@pytest.mark.parametrize("name", ESTIMATORS)
+@pytest.mark.parametrize("name", CONCRETE_ESTIMATORS)
 def test_estimators_unbiased_on_a_smooth_problem(name):
     # l_i = weighted quadratic + a small sinusoid: with sigma = 0.05 the smoothed gradient differs from the
     # exact one by amp (1 - exp(-sigma^2 / 2)) ~ 6e-5, far below the standard errors here.
@@ -61,7 +61,7 @@ def test_estimators_unbiased_on_a_smooth_problem(name):
 
 
 @pytest.mark.parametrize("forward", [False, True])
-@pytest.mark.parametrize("name", ESTIMATORS)
+@pytest.mark.parametrize("name", CONCRETE_ESTIMATORS)
 def test_every_estimator_adds_the_barrier_at_z(name, forward):
     # The objective's certificate barrier is part of the loss every estimator descends and the guard compares:
     # with the same offsets, switching it on adds exactly its value at z and its gradient (not smoothed).
@@ -110,7 +110,7 @@ def _tuner(name, obj, sc, **kw):
 
 
 @pytest.mark.parametrize("guard_scale", [1.0, 4.0])
-@pytest.mark.parametrize("name", ESTIMATORS)
+@pytest.mark.parametrize("name", CONCRETE_ESTIMATORS)
 def test_resume_is_exact_for_every_estimator(name, guard_scale, tmp_path):
     obj, sc = Fake(), scenarios(4, 3)
     z0 = {"a": jnp.asarray(0.0), "b": jnp.asarray([0.0, 0.0])}
@@ -134,7 +134,7 @@ def _assert_resume_exact(tu, z0, ck):
     return full
 
 
-@pytest.mark.parametrize("name", ESTIMATORS)
+@pytest.mark.parametrize("name", CONCRETE_ESTIMATORS)
 def test_nan_gradients_never_reach_z_or_a_checkpoint(name, tmp_path):
     # a NaN derivative with finite losses (zero_order differentiates nothing: a NaN loss there)
     obj = Fake(nan_grad=name != "zero_order", nan_value=name == "zero_order")
@@ -152,7 +152,7 @@ def test_nan_gradients_never_reach_z_or_a_checkpoint(name, tmp_path):
 
 
 def test_estimator_config_errors():
-    with pytest.raises(ParameterError, match=r"optimizer.estimator = 'nope'.*allowed: \['pathwise', 'smoothing'"):
+    with pytest.raises(ParameterError, match=r"optimizer.estimator = 'nope'.*allowed: \['auto', 'pathwise', 'smoothing'"):
         OptimizerConfig(estimator="nope").check()
     with pytest.raises(ParameterError, match="samples"):
         OptimizerConfig(estimator="alpha_order", samples=1).check()

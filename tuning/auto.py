@@ -1,0 +1,112 @@
+"""``estimator = "auto"``: pick the gradient estimator from the start point's pathwise derivatives.
+
+The comparison study (docs/tuning.md, "Estimators vs pycma") splits its problems in two kinds:
+
+* smooth ones (the paper and the 117-scalar problems), where ``pathwise`` is the best gradient
+  method and the sampling estimators lose 2-16 %;
+* rough ones (the robust problems: half the training loops limit-cycle at the start), where
+  ``pathwise`` stays at its start, 60 % behind pycma, and ``zero_order`` with a trust region
+  (``guard_scale = 8``) reaches pycma.
+
+The two kinds differ at the start point by five orders of magnitude in one number, the relative
+sensitivity of each training scenario's objective, ``|dJ_i/dz| / J_i`` (``z``: the tuner's
+log-space coordinates, so it is the relative change of ``J_i`` per unit relative change of the
+gains). It is at most 0.6 on the paper problem and 3e4-4e5 on the robust ones: a scenario whose
+loop oscillates or loses contact has an exact but huge derivative. ``auto`` measures it on the
+training set (its fixed noise, at the first step's SMC boundary layer) and takes
+
+* ``pathwise`` with the config's settings where every scenario is below :data:`ROUGH_RATIO`;
+* else the rough-objective recipe :func:`rough_recipe`: ``zero_order`` with 2 antithetic pairs, the
+  guard on and a trust region of at least 8, with its iterations cut so that the run costs the
+  simulations the config's ``iterations`` of ``pathwise`` would.
+
+The choice is a pure function of the config and the start point, so a resumed run makes it again
+the same way; the report records it (:func:`evidence`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import jax
+import numpy as np
+
+from jaxforce.batch import vmap_runs
+
+from .config import OptimizerConfig
+from .objective import Objective, Scenarios, value_and_grad
+
+ROUGH_RATIO = 100.0
+"""A scenario is rough when ``|dJ_i/dz| > ROUGH_RATIO * J_i`` at the start (the spike ratio of
+:func:`tuning.pipeline.gradient_spikes`, per scenario): a 1 % change of the gains would change its
+objective by more than itself."""
+
+ROUGH_SAMPLES = 2
+ROUGH_GUARD_SCALE = 8.0
+
+
+def is_auto(cfg: OptimizerConfig) -> bool:
+    return cfg.estimator == "auto"
+
+
+def start_sensitivity(obj: Objective, train: Scenarios, z0: dict, boundary: float, forward: bool) -> np.ndarray:
+    """``|dJ_i/dz| / J_i`` of every scenario of ``train`` at ``z0`` (shape ``(N,)``, dimensionless;
+    ``inf`` where ``J_i`` or its gradient is not finite), by the tuner's gradient mode."""
+
+    def one(s):
+        (J, _), g = value_and_grad(lambda z: (obj.one(obj.params_at(z, boundary), s).J, None), forward)(z0)
+        return J, jax.numpy.sqrt(sum(jax.numpy.sum(jax.numpy.square(v)) for v in g.values()))
+
+    J, gn = jax.jit(vmap_runs(one))(train)
+    J, gn = np.asarray(J, float), np.asarray(gn, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = gn / np.abs(J)
+    return np.where(np.isfinite(r), r, math.inf)
+
+
+def rough_recipe(cfg: OptimizerConfig, batch: int) -> OptimizerConfig:
+    """The estimator for a rough objective (``zero_order``, see the module docstring), with the
+    simulations of ``cfg.iterations`` guarded ``pathwise`` steps on a batch of ``batch`` scenarios."""
+    pathwise = dataclasses.replace(cfg, estimator="pathwise")
+    rough = dataclasses.replace(cfg, estimator="zero_order", samples=ROUGH_SAMPLES, guard=True,
+                                guard_scale=max(float(cfg.guard_scale), ROUGH_GUARD_SCALE),
+                                smoothing_start=None, smoothing_end=None)
+    sims = cfg.iterations * pathwise.sims_per_step(batch)
+    return dataclasses.replace(rough, iterations=max(1, sims // rough.sims_per_step(batch)))
+
+
+def choose(cfg: OptimizerConfig, sensitivity: np.ndarray, batch: int) -> OptimizerConfig:
+    """The optimizer config ``auto`` resolves to, given :func:`start_sensitivity` (any shape)."""
+    if np.max(sensitivity) > ROUGH_RATIO:
+        return rough_recipe(cfg, batch)
+    return dataclasses.replace(cfg, estimator="pathwise")
+
+
+def evidence(chosen: OptimizerConfig, sensitivity: np.ndarray) -> dict[str, Any]:
+    """What the report keeps of the choice."""
+    s = np.asarray(sensitivity, float).ravel()
+    return {"estimator": chosen.estimator, "iterations": chosen.iterations, "guard_scale": chosen.guard_scale,
+            "samples": chosen.n_samples, "threshold": ROUGH_RATIO,
+            "sensitivity_max": float(np.max(s)) if math.isfinite(np.max(s)) else None,
+            "sensitivity_median": float(np.median(s)) if math.isfinite(np.median(s)) else None,
+            "rough_scenarios": int(np.sum(s > ROUGH_RATIO)), "scenarios": int(s.size)}
+
+
+def resolve(cfg: OptimizerConfig, obj: Objective, trains: list[Scenarios], z0: dict,
+            batch: int) -> tuple[OptimizerConfig, dict | None]:
+    """``(config to tune with, evidence)``: ``cfg`` itself and ``None`` unless ``cfg.estimator`` is
+    ``auto``; then the choice over every training set of ``trains`` (one per problem of a batched run:
+    they share one compiled step, hence one estimator)."""
+    if not is_auto(cfg):
+        return cfg, None
+    from .config import count_scalars, uses_forward_mode
+    from .optimize import boundary_at
+
+    forward = uses_forward_mode(cfg, count_scalars(z0))
+    b = boundary_at(cfg, 0)
+    s = np.concatenate([start_sensitivity(obj, t, z0, b, forward) for t in trains])
+    chosen = choose(cfg, s, batch)
+    chosen.check()
+    return chosen, evidence(chosen, s)
