@@ -76,3 +76,36 @@ def test_sensitivity_is_small_on_a_tracking_loop_and_large_on_an_oscillating_one
     np.testing.assert_allclose(auto.start_sensitivity(obj, train, loud, opt.boundary_start, forward=False), s,
                                rtol=1e-6)
 
+
+
+def test_a_rough_start_tunes_with_zero_order_and_resumes_exactly(tmp_path):
+    """From a start whose loop oscillates, "auto" resolves to the rough recipe (the same way on resume), and
+    a run stopped and resumed from its checkpoint is bit-identical to the uninterrupted one."""
+    import jax
+
+    from jaxforce.io import save_params
+    from tuning.optimize import load_checkpoint
+
+    from ..helpers import assert_tree_allclose
+
+    base = tconfig.load(TINY)
+    ctrl, p0 = tconfig.start_params(base)
+    loud = tmp_path / "loud.json"
+    save_params(loud, ctrl.name, p0.replace(gains=p0.gains.replace(mu=80.0)))
+    c = tconfig.load(TINY, {"start_params": str(loud)})
+    rp = tconfig.build_reparam(c)
+    train, _ = build_scenarios(c.train)
+    obj = make_objective(ctrl, rp, c.train, c.objective)
+    opt = dataclasses.replace(c.optimizer, estimator="auto", iterations=40)  # 40 unguarded pathwise steps
+    tu = Tuner(obj, train, opt, 0)
+    assert tu.cfg.estimator == "zero_order" and tu.cfg.guard and tu.cfg.iterations == 5  # 160 // 32 sims
+    z0 = rp.init()
+    full = tu.run(tu.init(z0), progress=False)
+    ck = tmp_path / "checkpoint.npz"
+    tu.run(tu.init(z0), progress=False, checkpoint_path=ck, every=2, stop_after=3)
+    again = Tuner(obj, train, opt, 0)  # a resumed process resolves again
+    assert again.cfg == tu.cfg and again.estimator_choice == tu.estimator_choice
+    done = again.run(load_checkpoint(ck, again, z0, fp=""), progress=False)
+    assert_tree_allclose(done.z, full.z, rtol=0, atol=0)
+    assert full.sims == 5 * tu.cfg.sims_per_step(train.size) <= 40 * opt.sims_per_step(train.size)
+    assert not jax.tree_util.tree_all(jax.tree_util.tree_map(lambda a, b: bool(np.all(a == b)), full.z, z0))
