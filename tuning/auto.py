@@ -31,6 +31,7 @@ import math
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from jaxforce.batch import vmap_runs
@@ -51,19 +52,22 @@ def is_auto(cfg: OptimizerConfig) -> bool:
     return cfg.estimator == "auto"
 
 
+def _ratios(obj: Objective, boundary: float, forward: bool):
+    """``(z, train) -> |dJ_i/dz| / J_i`` per scenario of ``train`` (a traceable function)."""
+
+    def one(z, s):
+        (J, _), g = value_and_grad(lambda y: (obj.one(obj.params_at(y, boundary), s).J, None), forward)(z)
+        gn = jnp.sqrt(sum(jnp.sum(jnp.square(v)) for v in g.values()))
+        r = gn / jnp.abs(J)
+        return jnp.where(jnp.isfinite(r), r, jnp.inf)
+
+    return lambda z, train: vmap_runs(one, in_axes=(None, 0))(z, train)
+
+
 def start_sensitivity(obj: Objective, train: Scenarios, z0: dict, boundary: float, forward: bool) -> np.ndarray:
     """``|dJ_i/dz| / J_i`` of every scenario of ``train`` at ``z0`` (shape ``(N,)``, dimensionless;
     ``inf`` where ``J_i`` or its gradient is not finite), by the tuner's gradient mode."""
-
-    def one(s):
-        (J, _), g = value_and_grad(lambda z: (obj.one(obj.params_at(z, boundary), s).J, None), forward)(z0)
-        return J, jax.numpy.sqrt(sum(jax.numpy.sum(jax.numpy.square(v)) for v in g.values()))
-
-    J, gn = jax.jit(vmap_runs(one))(train)
-    J, gn = np.asarray(J, float), np.asarray(gn, float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = gn / np.abs(J)
-    return np.where(np.isfinite(r), r, math.inf)
+    return np.asarray(jax.jit(_ratios(obj, boundary, forward))(z0, train), float)
 
 
 def rough_recipe(cfg: OptimizerConfig, batch: int) -> OptimizerConfig:
@@ -94,19 +98,34 @@ def evidence(chosen: OptimizerConfig, sensitivity: np.ndarray) -> dict[str, Any]
             "rough_scenarios": int(np.sum(s > ROUGH_RATIO)), "scenarios": int(s.size)}
 
 
-def resolve(cfg: OptimizerConfig, obj: Objective, trains: list[Scenarios], z0: dict,
-            batch: int) -> tuple[OptimizerConfig, dict | None]:
-    """``(config to tune with, evidence)``: ``cfg`` itself and ``None`` unless ``cfg.estimator`` is
-    ``auto``; then the choice over every training set of ``trains`` (one per problem of a batched run:
-    they share one compiled step, hence one estimator)."""
-    if not is_auto(cfg):
-        return cfg, None
+def _prepare(cfg: OptimizerConfig, z0: dict):
     from .config import count_scalars, uses_forward_mode
     from .optimize import boundary_at
 
-    forward = uses_forward_mode(cfg, count_scalars(z0))
-    b = boundary_at(cfg, 0)
-    s = np.concatenate([start_sensitivity(obj, t, z0, b, forward) for t in trains])
+    return boundary_at(cfg, 0), uses_forward_mode(cfg, count_scalars(z0))
+
+
+def _decide(cfg: OptimizerConfig, s: np.ndarray, batch: int) -> tuple[OptimizerConfig, dict]:
     chosen = choose(cfg, s, batch)
     chosen.check()
     return chosen, evidence(chosen, s)
+
+
+def resolve(cfg: OptimizerConfig, obj: Objective, train: Scenarios, z0: dict,
+            batch: int) -> tuple[OptimizerConfig, dict | None]:
+    """``(config to tune with, evidence)``: ``cfg`` itself and ``None`` unless ``cfg.estimator`` is
+    ``auto``; then the choice from ``train`` at ``z0`` (the tuner resolves it, :class:`tuning.optimize.Tuner`)."""
+    if not is_auto(cfg):
+        return cfg, None
+    return _decide(cfg, start_sensitivity(obj, train, z0, *_prepare(cfg, z0)), batch)
+
+
+def resolve_each(cfg: OptimizerConfig, obj: Objective, trains: list[Scenarios], z0: dict,
+                 batch: int) -> list[tuple[OptimizerConfig, dict | None]]:
+    """:func:`resolve` for each of several problems' training sets of one size, in one compiled call
+    (:func:`tuning.batched.tune_batched`): each problem gets the choice it gets alone."""
+    if not is_auto(cfg):
+        return [(cfg, None)] * len(trains)
+    stacked = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *trains)
+    S = np.asarray(jax.jit(jax.vmap(_ratios(obj, *_prepare(cfg, z0)), in_axes=(None, 0)))(z0, stacked), float)
+    return [_decide(cfg, s, batch) for s in S]

@@ -25,6 +25,7 @@ from jaxforce import ParameterError
 from jaxforce.sweep import PHYSICAL_LIMITS
 from jaxforce.validation import check_range
 
+from . import auto
 from .config import ScenarioConfig, TuneConfig, check, start_params
 from .objective import Scenarios, build_scenarios, make_objective
 from .optimize import BatchedTuner, Tuner
@@ -80,7 +81,9 @@ def tune_batched(cfg: TuneConfig, problems: Sequence[Any], *, seeds: Sequence[in
       ``values`` (the tuned scalars by path), ``z`` (and ``z_final``, the last iterate), ``objective`` (the exact-sign objective on
       the problem's scenarios at the returned point), ``start_objective``, ``picked``
       (``final`` or ``best_batch`` iterate, whichever is lower), ``sims``, ``skipped``, ``history``,
-      ``estimator`` (the one used) and ``estimator_choice`` (``auto``'s evidence, or None).
+      ``estimator`` (the one used) and ``estimator_choice`` (``auto``'s evidence, or None). With
+      ``estimator = "auto"`` each problem gets the estimator it would get alone (:mod:`tuning.auto`),
+      and the problems are tuned in one batch per estimator chosen.
     """
     from . import certify as cert
 
@@ -95,10 +98,16 @@ def tune_batched(cfg: TuneConfig, problems: Sequence[Any], *, seeds: Sequence[in
     obj = make_objective(ctrl, rp, cfg.train, cfg.objective, checkpoint=True,
                          radius_max=cfg.optimizer.radius_max)
     z0 = rp.init()
-    # one compiled step for every problem, so "auto" makes one choice over all of their training sets
-    tuner = Tuner(obj, trains[0], cfg.optimizer, cfg.seed, choice_sets=trains)
-    bt = BatchedTuner(tuner, trains)
-    states = bt.run(bt.init([z0] * len(trains), seeds), progress=progress)
+    # "auto" chooses for each problem what it would choose alone; each estimator is one compiled step, so
+    # the problems are tuned in one batch per chosen estimator (one batch for a named estimator)
+    batch = cfg.optimizer.batch_for(trains[0].size)
+    choices = auto.resolve_each(cfg.optimizer, obj, trains, z0, batch)
+    states: list = [None] * len(trains)
+    for opt in dict.fromkeys(c for c, _ in choices):
+        idx = [i for i, (c, _) in enumerate(choices) if c == opt]
+        bt = BatchedTuner(Tuner(obj, trains[idx[0]], opt, cfg.seed), [trains[i] for i in idx])
+        for i, st in zip(idx, bt.run(bt.init([z0] * len(idx), [seeds[i] for i in idx]), progress=progress)):
+            states[i] = st
     ev = jax.jit(jax.vmap(lambda z, sc: obj.loss(z, sc, 0.0)[0]))
     stack = lambda zs: jax.tree_util.tree_map(lambda *a: jnp.stack(a), *zs)
     sc_all = stack(trains)
@@ -113,6 +122,6 @@ def tune_batched(cfg: TuneConfig, problems: Sequence[Any], *, seeds: Sequence[in
         out.append({"params": params, "values": {k: np.asarray(v).tolist() for k, v in rp.values(z).items()},
                     "z": z, "z_final": st.z, "objective": float(best[i] if use_best else final[i]),
                     "start_objective": float(start[i]), "picked": "best_batch" if use_best else "final",
-                    "sims": st.sims, "skipped": st.n_skipped, "history": st.history, "estimator": tuner.cfg.estimator,
-                    "estimator_choice": tuner.estimator_choice})
+                    "sims": st.sims, "skipped": st.n_skipped, "history": st.history,
+                    "estimator": choices[i][0].estimator, "estimator_choice": choices[i][1]})
     return out

@@ -245,7 +245,7 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
                 continue
             ocfg = dataclasses.replace(ocfg, iterations=iters)
             ocfg.check()
-            ocfg, choice = auto.resolve(ocfg, gobj, [train], z0, cfg.batch_size())
+            ocfg, choice = auto.resolve(ocfg, gobj, train, z0, cfg.batch_size())
             per, iters = ocfg.sims_per_step(cfg.batch_size()), ocfg.iterations
             if ocfg in ran:  # "auto" chose a method of this study: the same run, not run twice
                 same = ran[ocfg]

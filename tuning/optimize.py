@@ -104,20 +104,19 @@ class Tuner:
         fails it is rejected like a step that raises the loss, unless the
         current point fails it by more (a step back towards the constraint
         from an uncertified start is taken).
-      choice_sets: the training sets that ``estimator = "auto"`` measures (:mod:`tuning.auto`, at the
-        objective's start point ``objective.reparam.init()``); default ``[train]``. The resolved
-        config is :attr:`cfg`, the evidence :attr:`estimator_choice` (None for a concrete estimator).
+
+    ``estimator = "auto"`` is resolved here (:mod:`tuning.auto`), on ``train`` at the objective's start
+    point ``objective.reparam.init()``: the resolved config is :attr:`cfg`, the evidence
+    :attr:`estimator_choice` (None for a named estimator).
     """
 
     def __init__(self, objective: Objective, train: Scenarios, cfg: OptimizerConfig, seed: int,
-                 eval_fn: Callable | None = None, violation: Callable | None = None,
-                 choice_sets: list[Scenarios] | None = None):
-        # "auto" becomes a concrete estimator here, from the start point's sensitivities on the training
-        # set (or on every problem's, for a batched run: one compiled step, one estimator)
+                 eval_fn: Callable | None = None, violation: Callable | None = None):
+        # "auto" becomes a concrete estimator here, from the start point's sensitivities on the training set
         self.estimator_choice = None
         if auto.is_auto(cfg):
-            cfg, self.estimator_choice = auto.resolve(cfg, objective, list(choice_sets or [train]),
-                                                      objective.reparam.init(), cfg.batch_for(train.size))
+            cfg, self.estimator_choice = auto.resolve(cfg, objective, train, objective.reparam.init(),
+                                                      cfg.batch_for(train.size))
         self.batch_size = cfg.batch_for(train.size)
         has_barrier = getattr(getattr(objective, "cfg", None), "w_radius", 0.0) > 0  # (test objectives have none)
         if self.batch_size == train.size and has_barrier and objective.barrier_rows is None:

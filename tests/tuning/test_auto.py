@@ -48,7 +48,7 @@ def test_auto_counts_the_simulations_of_pathwise_and_is_resolved_before_a_tuner(
     tu = Tuner(obj, train, dataclasses.replace(c.optimizer, estimator="auto"), 0)  # resolves it
     assert tu.cfg == c.optimizer and tu.estimator_choice["estimator"] == "pathwise"
     assert Tuner(obj, train, c.optimizer, 0).estimator_choice is None
-    same, ev = auto.resolve(c.optimizer, obj, [train], rp.init(), c.batch_size())  # a concrete one: unchanged
+    same, ev = auto.resolve(c.optimizer, obj, train, rp.init(), c.batch_size())  # a concrete one: unchanged
     assert same is c.optimizer and ev is None
     from tuning import estimators
     with pytest.raises(ParameterError, match="'auto' must be resolved first"):
@@ -63,14 +63,14 @@ def test_sensitivity_is_small_on_a_tracking_loop_and_large_on_an_oscillating_one
     obj = make_objective(ctrl, rp, c.train, c.objective)
     opt = dataclasses.replace(c.optimizer, estimator="auto")
     z0 = rp.init()
-    calm, ev = auto.resolve(opt, obj, [train], z0, c.batch_size())
+    calm, ev = auto.resolve(opt, obj, train, z0, c.batch_size())
     assert calm.estimator == "pathwise" and ev["estimator"] == "pathwise" and ev["rough_scenarios"] == 0
     assert ev["sensitivity_max"] < 10 and ev["scenarios"] == train.size
     # mu x 8 (80): beyond the one-sample delay's limit (docs/tuning-defaults.md), the loop oscillates
     loud = {**z0, "gains.mu": z0["gains.mu"] + np.log(8.0)}
     s = auto.start_sensitivity(obj, train, loud, opt.boundary_start, forward=True)
     assert np.max(s) > auto.ROUGH_RATIO, s
-    rough, ev = auto.resolve(opt, obj, [train], loud, c.batch_size())
+    rough, ev = auto.resolve(opt, obj, train, loud, c.batch_size())
     assert rough.estimator == "zero_order" and ev["rough_scenarios"] >= 1 and ev["threshold"] == auto.ROUGH_RATIO
     # the gradient mode does not change the measure
     np.testing.assert_allclose(auto.start_sensitivity(obj, train, loud, opt.boundary_start, forward=False), s,
@@ -109,3 +109,23 @@ def test_a_rough_start_tunes_with_zero_order_and_resumes_exactly(tmp_path):
     assert_tree_allclose(done.z, full.z, rtol=0, atol=0)
     assert full.sims == 5 * tu.cfg.sims_per_step(train.size) <= 40 * opt.sims_per_step(train.size)
     assert not jax.tree_util.tree_all(jax.tree_util.tree_map(lambda a, b: bool(np.all(a == b)), full.z, z0))
+
+
+def test_each_batched_problem_gets_the_choice_it_gets_alone():
+    from tuning.batched import scenarios_for_membrane
+
+    c = tconfig.load(TINY)
+    ctrl, _ = tconfig.start_params(c)
+    rp = tconfig.build_reparam(c)
+    obj = make_objective(ctrl, rp, c.train, c.objective)
+    opt = dataclasses.replace(c.optimizer, estimator="auto")
+    # lightly damped tissue, and soft, highly damped tissue on which the default gains limit-cycle (the
+    # robust problem's rough scenarios)
+    mems = [(2e4, 1.5 * 10 * 2e4, 1.5), (1.12e4, 1.5 * 100 * 1.12e4, 1.86)]
+    trains = [scenarios_for_membrane(c.train, *m) for m in mems]
+    each = auto.resolve_each(opt, obj, trains, rp.init(), 4)
+    alone = [auto.resolve(opt, obj, t, rp.init(), 4) for t in trains]
+    assert [e[0].estimator for e in each] == ["pathwise", "zero_order"]
+    for (c1, e1), (c2, e2) in zip(each, alone):
+        assert c1 == c2 and e1["rough_scenarios"] == e2["rough_scenarios"]
+        np.testing.assert_allclose(e1["sensitivity_max"], e2["sensitivity_max"], rtol=1e-9)
