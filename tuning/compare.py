@@ -250,6 +250,8 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
             if ocfg in ran:  # "auto" chose a method of this study: the same run, not run twice
                 same = ran[ocfg]
                 out["methods"][m] = {**copy.deepcopy(out["methods"][same]), "same_run_as": same, "estimator_choice": choice}
+                if progress:
+                    print(f"[{name}] {m:<12} chose {ocfg.estimator}: the {same} run", flush=True)
                 continue
             tu = Tuner(gobj, train, ocfg, 0)
             bt = BatchedTuner(tu, [train] * S)
