@@ -22,6 +22,8 @@ training set (its fixed noise, at the first step's SMC boundary layer) and takes
 
 The choice is a pure function of the config and the start point, so a resumed run makes it again
 the same way; the report records it (:func:`evidence`).
+
+    python -m tuning.auto --config tuning/configs/tissue_box_proposed.toml ...   # what auto would pick, and why
 """
 
 from __future__ import annotations
@@ -129,3 +131,54 @@ def resolve_each(cfg: OptimizerConfig, obj: Objective, trains: list[Scenarios], 
     stacked = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *trains)
     S = np.asarray(jax.jit(jax.vmap(_ratios(obj, *_prepare(cfg, z0)), in_axes=(None, 0)))(z0, stacked), float)
     return [_decide(cfg, s, batch) for s in S]
+
+
+def main(argv=None) -> int:
+    """``python -m tuning.auto --config A.toml [B.toml ...]``: what ``auto`` picks for each config, and why."""
+    from jaxforce.cli.main import guarded
+
+    return guarded("python -m tuning.auto", lambda: _main(argv))
+
+
+def _main(argv) -> int:
+    from jaxforce.validation import ParameterError, Parser
+
+    from . import config as tconfig
+
+    ap = Parser(prog="python -m tuning.auto", description="the estimator `auto` picks for each tuning config "
+                "(its start point and training set), with the evidence, without tuning")
+    ap.add_argument("--config", nargs="+", required=True, metavar="TOML", help="tuning configs (TOML)")
+    a = ap.parse_args(argv)
+    cfgs = [tconfig.load(p, baseline=False) for p in a.config]  # every one checked before anything compiles
+    dtypes = sorted({c.dtype for c in cfgs})
+    if len(dtypes) > 1:
+        raise ParameterError(f"--config: configs of dtypes {dtypes}; allowed: one dtype per call")
+    from jaxforce._xla.flags import apply
+
+    apply()
+    jax.config.update("jax_enable_x64", dtypes[0] == "float64")
+    from .config import build_reparam, start_params
+    from .objective import build_scenarios, make_objective
+
+    rows = ["| config | configured | scenarios | largest sensitivity | median | above "
+            f"{ROUGH_RATIO:g} | auto picks |", "|---|---|---|---|---|---|---|"]
+    for path, c in zip(a.config, cfgs):
+        ctrl, _ = start_params(c)
+        rp = build_reparam(c)
+        train, _ = build_scenarios(c.train)
+        obj = make_objective(ctrl, rp, c.train, c.objective, checkpoint=True, radius_max=c.optimizer.radius_max)
+        opt = dataclasses.replace(c.optimizer, estimator="auto")
+        chosen, ev = resolve(opt, obj, train, rp.init(), c.batch_size())
+        f = lambda v: "inf" if v is None else f"{v:.3g}"
+        rows.append(f"| `{path}` | {c.optimizer.estimator} | {ev['scenarios']} | {f(ev['sensitivity_max'])} | "
+                    f"{f(ev['sensitivity_median'])} | {ev['rough_scenarios']} | {chosen.estimator}"
+                    + (f" (guard_scale {chosen.guard_scale:g})" if chosen.estimator != "pathwise" else "") + " |")
+        print(rows[-1], flush=True)
+    print("\n" + "\n".join(rows))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    import sys
+
+    sys.exit(main())

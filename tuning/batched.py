@@ -25,7 +25,6 @@ from jaxforce import ParameterError
 from jaxforce.sweep import PHYSICAL_LIMITS
 from jaxforce.validation import check_range
 
-from . import auto
 from .config import ScenarioConfig, TuneConfig, check, start_params
 from .objective import Scenarios, build_scenarios, make_objective
 from .optimize import BatchedTuner, Tuner
@@ -101,7 +100,9 @@ def tune_batched(cfg: TuneConfig, problems: Sequence[Any], *, seeds: Sequence[in
     # "auto" chooses for each problem what it would choose alone; each estimator is one compiled step, so
     # the problems are tuned in one batch per chosen estimator (one batch for a named estimator)
     batch = cfg.optimizer.batch_for(trains[0].size)
-    choices = auto.resolve_each(cfg.optimizer, obj, trains, z0, batch)
+    from .auto import resolve_each
+
+    choices = resolve_each(cfg.optimizer, obj, trains, z0, batch)
     states: list = [None] * len(trains)
     for opt in dict.fromkeys(c for c, _ in choices):
         idx = [i for i, (c, _) in enumerate(choices) if c == opt]

@@ -31,7 +31,7 @@ from jaxforce import ParameterError
 from jaxforce.batch import batch_mesh, pad_batch, shard_runs
 from jaxforce.io import atomic_savez
 
-from . import auto, estimators
+from . import estimators
 from .config import OptimizerConfig, count_scalars, uses_forward_mode
 from .objective import Objective, Scenarios, distinct_worlds, summarize
 
@@ -114,7 +114,9 @@ class Tuner:
                  eval_fn: Callable | None = None, violation: Callable | None = None):
         # "auto" becomes a concrete estimator here, from the start point's sensitivities on the training set
         self.estimator_choice = None
-        if auto.is_auto(cfg):
+        if cfg.estimator == "auto":
+            from . import auto  # (imported here: `python -m tuning.auto` runs it as a script)
+
             cfg, self.estimator_choice = auto.resolve(cfg, objective, train, objective.reparam.init(),
                                                       cfg.batch_for(train.size))
         self.batch_size = cfg.batch_for(train.size)

@@ -129,3 +129,9 @@ def test_each_batched_problem_gets_the_choice_it_gets_alone():
     for (c1, e1), (c2, e2) in zip(each, alone):
         assert c1 == c2 and e1["rough_scenarios"] == e2["rough_scenarios"]
         np.testing.assert_allclose(e1["sensitivity_max"], e2["sensitivity_max"], rtol=1e-9)
+
+
+def test_the_cli_refuses_a_missing_config_in_one_line(tmp_path):
+    from ..helpers import assert_module_refuses
+
+    assert_module_refuses("tuning.auto", ["--config", TINY, tmp_path / "nope.toml"], ["nope.toml"])
