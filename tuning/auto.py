@@ -73,8 +73,9 @@ def start_sensitivity(obj: Objective, train: Scenarios, z0: dict, boundary: floa
 
 
 def rough_recipe(cfg: OptimizerConfig, batch: int) -> OptimizerConfig:
-    """The estimator for a rough objective (``zero_order``, see the module docstring), with the
-    simulations of ``cfg.iterations`` guarded ``pathwise`` steps on a batch of ``batch`` scenarios."""
+    """The estimator for a rough objective (``zero_order``, see the module docstring), with at most the
+    simulations of ``cfg.iterations`` ``pathwise`` steps (with or without the guard, as ``cfg`` says)
+    on a batch of ``batch`` scenarios, and at least one step."""
     pathwise = dataclasses.replace(cfg, estimator="pathwise")
     rough = dataclasses.replace(cfg, estimator="zero_order", samples=ROUGH_SAMPLES, guard=True,
                                 guard_scale=max(float(cfg.guard_scale), ROUGH_GUARD_SCALE),
