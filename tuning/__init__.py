@@ -2,7 +2,8 @@
 
 Modules: :mod:`.config` (TOML, checks), :mod:`.reparam` (constraints by construction),
 :mod:`.objective` (batched scenario runs), :mod:`.estimators` (pathwise, smoothing, alpha-order,
-zero-order, trimmed, windowed gradients), :mod:`.auto` (the default estimator's choice), :mod:`.optimize` (guarded Adam, checkpoints, batched tuner),
+zero-order, trimmed, windowed gradients), :mod:`.auto` (the default estimator's choice),
+:mod:`.optimize` (guarded Adam, checkpoints, batched tuner),
 :mod:`.batched` (:func:`tune_batched`: one gain set per membrane), :mod:`.baseline` (pycma CMA-ES /
 random search), :mod:`.certify` (stability, held-out evaluation), :mod:`.gradcheck`, :mod:`.report`,
 :mod:`.pipeline` (one run end to end), :mod:`.compare` (estimators vs pycma), :mod:`.bench`, :mod:`.cli`,

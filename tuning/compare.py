@@ -18,10 +18,10 @@ resolves per problem to one of them, and where that one is in the study the same
 both, marked ``same_run_as``), and pycma's CMA-ES (``cmaes``), each
 with ``budget`` simulations (scenario runs) per run: a gradient method runs
 ``budget // sims_per_step`` steps (the guard's forward batch counted), pycma whole generations of its
-default population. The seeds (``--first-seed`` .. ``--first-seed + seeds - 1``, from 0 by default) drive minibatches, sensor-noise resampling, smoothing
-offsets and pycma's sampling; all seeds of a gradient method are tuned at once
-(:class:`tuning.optimize.BatchedTuner`). The loss guard is on as configured; the stability certificate
-is not applied (pycma has none either; ``jaxforce tune`` applies both).
+default population. The seeds (``--first-seed`` .. ``--first-seed + seeds - 1``, from 0 by default) drive
+minibatches, sensor-noise resampling, smoothing offsets and pycma's sampling; all seeds of a gradient
+method are tuned at once (:class:`tuning.optimize.BatchedTuner`). The loss guard is on as configured;
+the stability certificate is not applied (pycma has none either; ``jaxforce tune`` applies both).
 
 Writes ``compare.json`` (every curve and per-seed value, the configs, seeds, versions via
 :func:`jaxforce.io.manifest`), ``compare.md`` (tables, targets) and ``compare.png``, after every problem.
@@ -220,8 +220,10 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
             gens = B // cfg.generation_sims(n)
             every = max(1, gens // N_EVAL)
             curves = []
+            # the tuner's draws, which do not depend on its estimator: a named one spares "auto" its start probe
+            draws = dataclasses.replace(cfg.optimizer, estimator="pathwise")
             for seed in seeds:
-                batch_fn = Tuner(tobj, train, cfg.optimizer, seed).batch_stream()
+                batch_fn = Tuner(tobj, train, draws, seed).batch_stream()
                 pts = [(0, z0)]
                 cb = lambda g, d, pts=pts: pts.append((d["sims"], d["z"])) if (g % every == 0 or g == gens - 1) else None
                 b = run_baseline(tobj, batch_fn, z0, method="cmaes", popsize=pop, sigma0=cfg.baseline.sigma0,
@@ -249,7 +251,8 @@ def run_problem(name: str, path: str, seeds: list[int], budget: int | None, meth
             per, iters = ocfg.sims_per_step(cfg.batch_size()), ocfg.iterations
             if ocfg in ran:  # "auto" chose a method of this study: the same run, not run twice
                 same = ran[ocfg]
-                out["methods"][m] = {**copy.deepcopy(out["methods"][same]), "same_run_as": same, "estimator_choice": choice}
+                out["methods"][m] = {**copy.deepcopy(out["methods"][same]), "same_run_as": same,
+                                     "estimator_choice": choice}
                 if progress:
                     print(f"[{name}] {m:<12} chose {ocfg.estimator}: the {same} run", flush=True)
                 continue
@@ -561,7 +564,8 @@ def _parser():
     ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
                     help="only merge the problems of these compare.json files (runs of one study with disjoint "
                          "--problems, e.g. in parallel processes) into OUT's compare.json/md/png; takes no study "
-                         "flag (--problems, --methods, --seeds, --first-seed, --budget, --train-objective, --optimizer)")
+                         "flag (--problems, --methods, --seeds, --first-seed, --budget, --train-objective, "
+                         "--optimizer)")
     return ap
 
 
